@@ -1,0 +1,275 @@
+"""Numba kernels of the Gaussian TSDF's hot paths (projective association and the
+Kalman update of Sec. III-A).  The Python side (:mod:`volexplore.tsdf`) owns the
+Open3D voxel block grid; these kernels read and write its attribute buffers in
+place through zero-copy numpy views.
+
+Sensor models are passed as a small float64 parameter vector so that one kernel
+serves both sensors:
+
+* ``PINHOLE``: ``(fx, fy, cx, cy, width, height)``; image coordinates are pixel
+  coordinates ``(u, v)``.
+* ``ROW``: ``(theta_0, dtheta, num_rays)``; the image coordinate ``u`` is the
+  fractional ray index ``(atan2(x, z) - theta_0) / dtheta`` and ``v = 0``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import config, njit, prange
+
+# TBB on this platform is too old for numba; prefer OpenMP, fall back to numba's own pool.
+config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
+
+PINHOLE = 0
+ROW = 1
+
+UNKNOWN = np.uint8(0)
+SEEN_FREE = np.uint8(1)
+TSDF = np.uint8(2)
+
+#: Side of the square pixel tiles used to bound depth over a block's footprint.
+TILE = 8
+
+
+@njit(cache=True, inline="always")
+def _project(kind, params, xc, yc, zc, half_voxel):
+    """Image coordinates ``(u, v)`` of a camera-frame point, and whether it is in view."""
+    if zc <= 0.0:
+        return 0.0, 0.0, False
+    if kind == PINHOLE:
+        u = params[0] * xc / zc + params[2]
+        v = params[1] * yc / zc + params[3]
+        ok = u >= 0.0 and u <= params[4] - 1.0 and v >= 0.0 and v <= params[5] - 1.0
+        return u, v, ok
+    # Row sensor: the voxel must straddle the sensor plane y = 0 (its slab is one voxel thick).
+    u = (math.atan2(xc, zc) - params[0]) / params[1]
+    ok = abs(yc) <= half_voxel and u >= 0.0 and u <= params[2] - 1.0
+    return u, 0.0, ok
+
+
+@njit(cache=True)
+def depth_tiles(depth2d):
+    """Per-tile min and max of the valid depths of a (H, W) image, and whether every
+    pixel of the tile is valid.  Tiles without a valid pixel get min=inf, max=-inf."""
+    h, w = depth2d.shape
+    th = (h + TILE - 1) // TILE
+    tw = (w + TILE - 1) // TILE
+    tmin = np.full((th, tw), np.inf, dtype=np.float32)
+    tmax = np.full((th, tw), -np.inf, dtype=np.float32)
+    tall = np.ones((th, tw), dtype=np.bool_)
+    for r in range(h):
+        for c in range(w):
+            d = depth2d[r, c]
+            ti, tj = r // TILE, c // TILE
+            if d == d:
+                if d < tmin[ti, tj]:
+                    tmin[ti, tj] = d
+                if d > tmax[ti, tj]:
+                    tmax[ti, tj] = d
+            else:
+                tall[ti, tj] = False
+    return tmin, tmax, tall
+
+
+@njit(cache=True)
+def candidate_blocks(kind, params, rot, trans, depth2d, tmax, key_lo, key_hi,
+                     block_size, trunc_neg, layer_lo, layer_hi, voxel_size):
+    """Block keys (M, 3) inside ``[key_lo, key_hi]`` that the depth image can touch:
+    some voxel of the block projects into the image in front of, or within the
+    negative truncation behind, a measured surface.  ``rot``/``trans`` map world
+    points into the sensor frame.  Conservative: it never misses a block."""
+    h, w = depth2d.shape
+    nx = key_hi[0] - key_lo[0] + 1
+    ny = key_hi[1] - key_lo[1] + 1
+    nz = key_hi[2] - key_lo[2] + 1
+    out = np.empty((nx * ny * nz, 3), dtype=np.int32)
+    count = 0
+    half_voxel = 0.5 * voxel_size
+    for bx in range(key_lo[0], key_hi[0] + 1):
+        for by in range(key_lo[1], key_hi[1] + 1):
+            for bz in range(key_lo[2], key_hi[2] + 1):
+                # Voxel centres of block b span [b*B, b*B + B - voxel]; pad by half a voxel.
+                lo_z_world = bz * block_size - half_voxel
+                hi_z_world = bz * block_size + block_size - half_voxel
+                if hi_z_world < layer_lo or lo_z_world > layer_hi:
+                    continue
+                umin = np.inf
+                umax = -np.inf
+                vmin = np.inf
+                vmax = -np.inf
+                zmin = np.inf
+                zmax = -np.inf
+                ymin = np.inf
+                ymax = -np.inf
+                behind = False
+                for corner in range(8):
+                    px = bx * block_size - half_voxel + (block_size if corner & 1 else 0.0)
+                    py = by * block_size - half_voxel + (block_size if corner & 2 else 0.0)
+                    pz = bz * block_size - half_voxel + (block_size if corner & 4 else 0.0)
+                    xc = rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz + trans[0]
+                    yc = rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz + trans[1]
+                    zc = rot[2, 0] * px + rot[2, 1] * py + rot[2, 2] * pz + trans[2]
+                    zmin = min(zmin, zc)
+                    zmax = max(zmax, zc)
+                    ymin = min(ymin, yc)
+                    ymax = max(ymax, yc)
+                    if zc <= 1e-6:
+                        behind = True
+                        continue
+                    if kind == PINHOLE:
+                        u = params[0] * xc / zc + params[2]
+                        v = params[1] * yc / zc + params[3]
+                    else:
+                        u = (math.atan2(xc, zc) - params[0]) / params[1]
+                        v = 0.0
+                    umin = min(umin, u)
+                    umax = max(umax, u)
+                    vmin = min(vmin, v)
+                    vmax = max(vmax, v)
+                if kind == ROW and (ymin > half_voxel or ymax < -half_voxel):
+                    continue
+                if zmax <= 0.0:
+                    continue  # entirely behind the sensor
+                if behind:
+                    # The block straddles the image plane: its footprint is unbounded.
+                    c0, c1, r0, r1 = 0, w - 1, 0, h - 1
+                else:
+                    c0 = max(0, int(math.floor(umin)))
+                    c1 = min(w - 1, int(math.ceil(umax)))
+                    r0 = max(0, int(math.floor(vmin)))
+                    r1 = min(h - 1, int(math.ceil(vmax)))
+                    if c0 > c1 or r0 > r1:
+                        continue
+                # Farthest surface over the footprint (tile maxima are conservative).
+                dmax = -np.inf
+                for ti in range(r0 // TILE, r1 // TILE + 1):
+                    for tj in range(c0 // TILE, c1 // TILE + 1):
+                        if tmax[ti, tj] > dmax:
+                            dmax = tmax[ti, tj]
+                if dmax == -np.inf:
+                    continue
+                if zmin > dmax + trunc_neg:
+                    continue
+                out[count, 0] = bx
+                out[count, 1] = by
+                out[count, 2] = bz
+                count += 1
+    return out[:count]
+
+
+@njit(cache=True, parallel=True)
+def integrate_blocks(kind, params, rot, trans, depth2d, keys, flat_base,
+                     mean, precision, state, block_res, voxel_size,
+                     trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
+                     layer_lo, layer_hi):
+    """Projective association (eq. 6-7) and the Kalman update (eq. 10-11) of every
+    voxel of the given blocks.  ``flat_base[b]`` is ``buf_index * block_res^3``.
+
+    Per voxel, with ``h`` the interpolated depth minus the voxel's z-depth (eq. 7):
+    ``h > trunc_pos``: seen free, no SDF value; ``-trunc_neg < h <= trunc_pos``:
+    TSDF update with the measurement variance ``w * zeta^2`` (weight taper of
+    Sec. III-C); ``h <= -trunc_neg``: occluded, untouched.
+    """
+    h_img, w_img = depth2d.shape
+    r3 = block_res * block_res * block_res
+    half_voxel = 0.5 * voxel_size
+    for b in prange(keys.shape[0]):
+        base = flat_base[b]
+        ox = keys[b, 0] * block_res
+        oy = keys[b, 1] * block_res
+        oz = keys[b, 2] * block_res
+        for lz in range(block_res):
+            pz = (oz + lz) * voxel_size
+            if pz < layer_lo or pz > layer_hi:
+                continue
+            for ly in range(block_res):
+                py = (oy + ly) * voxel_size
+                for lx in range(block_res):
+                    px = (ox + lx) * voxel_size
+                    xc = rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz + trans[0]
+                    yc = rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz + trans[1]
+                    zc = rot[2, 0] * px + rot[2, 1] * py + rot[2, 2] * pz + trans[2]
+                    u, v, ok = _project(kind, params, xc, yc, zc, half_voxel)
+                    if not ok:
+                        continue
+                    # Nearest rays (eq. 6): the 2 (row) or 4 (camera) rays around (u, v).
+                    if kind == PINHOLE:
+                        c0 = min(int(u), w_img - 2)
+                        r0 = min(int(v), h_img - 2)
+                        fu = u - c0
+                        fv = v - r0
+                        n_nb = 4
+                    else:
+                        c0 = min(int(u), w_img - 2)
+                        r0 = 0
+                        # Interpolate linearly in the homogeneous image plane (tan of the angle).
+                        t0 = math.tan(params[0] + c0 * params[1])
+                        t1 = math.tan(params[0] + (c0 + 1) * params[1])
+                        fu = (xc / zc - t0) / (t1 - t0)
+                        fu = min(max(fu, 0.0), 1.0)
+                        fv = 0.0
+                        n_nb = 2
+                    wsum = 0.0
+                    zsum = 0.0
+                    dmin = np.inf
+                    dmax = -np.inf
+                    best_w = -1.0
+                    best_d = 0.0
+                    for k in range(n_nb):
+                        dc = k & 1
+                        dr = k >> 1
+                        d = depth2d[r0 + dr, c0 + dc]
+                        wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
+                        if d == d and wk > 0.0:
+                            wsum += wk
+                            zsum += wk * d
+                            dmin = min(dmin, d)
+                            dmax = max(dmax, d)
+                            if wk > best_w:
+                                best_w = wk
+                                best_d = d
+                    if wsum <= 0.0:
+                        continue
+                    idx = base + (lz * block_res + ly) * block_res + lx
+                    if dmax - dmin > depth_jump:
+                        # Depth discontinuity: interpolating across it would invent a
+                        # surface in mid-air; associate with the nearest ray instead.
+                        zhat = best_d
+                        zeta2 = (noise_coeff * best_d * best_d) ** 2
+                    else:
+                        zhat = zsum / wsum
+                        # zeta^2 = sum_k alpha_k^2 lambda(z_k^2)^2 (eq. 7), alphas summing to 1.
+                        zeta2 = 0.0
+                        for k in range(n_nb):
+                            dc = k & 1
+                            dr = k >> 1
+                            d = depth2d[r0 + dr, c0 + dc]
+                            wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
+                            if d == d and wk > 0.0:
+                                a = wk / wsum
+                                lam = noise_coeff * d * d
+                                zeta2 += a * a * lam * lam
+                    hk = zhat - zc
+                    if hk > trunc_pos:
+                        if state[idx] == UNKNOWN:
+                            state[idx] = SEEN_FREE
+                        continue
+                    if hk <= -trunc_neg:
+                        continue
+                    # Weight taper (Sec. III-C): variance multiplier w behind the surface.
+                    if hk < -taper_eps:
+                        zeta2 *= (trunc_neg - taper_eps) / (hk + trunc_neg)
+                    meas_prec = 1.0 / zeta2
+                    if state[idx] != TSDF:
+                        # First observation initialises the voxel with the measurement.
+                        mean[idx] = hk
+                        precision[idx] = meas_prec
+                        state[idx] = TSDF
+                    else:
+                        # Kalman update (eq. 10), in the information form of eq. (11).
+                        old_prec = np.float64(precision[idx])
+                        new_prec = old_prec + meas_prec
+                        mean[idx] = mean[idx] + (hk - mean[idx]) * (meas_prec / new_prec)
+                        precision[idx] = new_prec

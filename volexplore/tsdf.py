@@ -1,0 +1,413 @@
+"""The sparse Gaussian truncated signed distance field (Sec. III).
+
+Each voxel ``i`` holds a Gaussian belief ``m_i ~ N(mu_i, sigma_i^2)`` over its
+signed distance (eq. 3, 8), stored as the mean and the precision
+``1 / sigma_i^2`` (the Curless weight of eq. 11).  Voxels live in sparse blocks
+of ``block_resolution^3`` voxels on an Open3D ``VoxelBlockGrid`` (a tensor hash
+map from block coordinates to buffer slots); blocks are allocated only where a
+depth image lands.  Open3D's attribute names ``tsdf`` (mean, metres) and
+``weight`` (precision) let its marching cubes extract the zero crossing.
+
+Every voxel is in one of three states:
+
+* ``UNKNOWN``: never observed;
+* ``SEEN_FREE``: observed in front of a surface, farther than ``trunc_pos`` from it
+  (explored, but outside the truncation band: no SDF value is stored);
+* ``TSDF``: observed within ``(-trunc_neg, trunc_pos]`` of a surface: holds a
+  mean and a variance.
+
+Voxel ``(i, j, k)`` has its centre at ``(i, j, k) * voxel_size`` (Open3D's convention).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from enum import IntEnum
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+
+from . import _kernels as K
+from .errors import InputError, MapFileError
+from .se3 import check_pose
+from .sensors import PinholeCamera, RowSensor, Sensor, check_depth
+
+o3c = o3d.core
+o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Warning)
+
+_FORMAT = "volexplore-gaussian-tsdf"
+_FORMAT_VERSION = 1
+
+
+class VoxelState(IntEnum):
+    """What the map knows about a voxel."""
+
+    UNKNOWN = 0
+    SEEN_FREE = 1
+    TSDF = 2
+
+
+def _positive(name: str, value: float) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(value) or value <= 0.0:
+        raise InputError(f"{name} must be a finite number > 0, got {value!r}")
+    return value
+
+
+def _sensor_params(sensor: Sensor) -> tuple[int, np.ndarray]:
+    if isinstance(sensor, PinholeCamera):
+        return K.PINHOLE, np.array(
+            [sensor.fx, sensor.fy, sensor.cx, sensor.cy, sensor.width, sensor.height], dtype=np.float64
+        )
+    if isinstance(sensor, RowSensor):
+        angles = sensor.angles
+        return K.ROW, np.array([angles[0], angles[1] - angles[0], sensor.num_rays], dtype=np.float64)
+    raise InputError(f"sensor must be a PinholeCamera or RowSensor, got {type(sensor).__name__}")
+
+
+class GaussianTSDF:
+    """Sparse voxel Gaussian TSDF with projective Kalman updates (eq. 6-11).
+
+    Args:
+        voxel_size: edge of a voxel in metres.
+        trunc_pos: positive truncation distance (Sec. VI: the robot radius plus a
+            safety margin, so that the band doubles as a collision check).
+        trunc_neg: negative truncation distance; default two voxels (Sec. VI).
+        taper_eps: the ``epsilon`` of the variance multiplier (Sec. III-C): the
+            measurement variance grows for ``h < -taper_eps``, up to infinity at
+            ``h = -trunc_neg`` (the linear weight taper of Voxblox [7]); default
+            one voxel.
+        depth_jump: when the depths of the interpolated rays differ by more than
+            this, the voxel is associated with the nearest ray only (interpolating
+            across an occlusion edge would put a surface in mid-air); default two
+            voxels.
+        block_resolution: voxels per block edge.
+        slice_height: if given, the map is the paper's 2D slice: only the voxel
+            layer containing this height is updated.
+        initial_blocks: initial block capacity (the grid grows as needed).
+    """
+
+    def __init__(
+        self,
+        voxel_size: float,
+        trunc_pos: float = 0.3,
+        trunc_neg: float | None = None,
+        taper_eps: float | None = None,
+        depth_jump: float | None = None,
+        block_resolution: int = 8,
+        slice_height: float | None = None,
+        initial_blocks: int = 4096,
+    ) -> None:
+        self.voxel_size = _positive("voxel_size", voxel_size)
+        self.trunc_pos = _positive("trunc_pos", trunc_pos)
+        self.trunc_neg = _positive("trunc_neg", 2.0 * self.voxel_size if trunc_neg is None else trunc_neg)
+        self.taper_eps = float(self.voxel_size if taper_eps is None else taper_eps)
+        if not (math.isfinite(self.taper_eps) and 0.0 <= self.taper_eps < self.trunc_neg):
+            raise InputError(
+                f"taper_eps must satisfy 0 <= taper_eps < trunc_neg ({self.trunc_neg}), got {self.taper_eps!r}"
+            )
+        self.depth_jump = _positive("depth_jump", 2.0 * self.voxel_size if depth_jump is None else depth_jump)
+        if isinstance(block_resolution, bool) or not isinstance(block_resolution, (int, np.integer)) \
+                or not 2 <= block_resolution <= 32:
+            raise InputError(f"block_resolution must be an integer in [2, 32], got {block_resolution!r}")
+        self.block_resolution = int(block_resolution)
+        if slice_height is not None and not math.isfinite(float(slice_height)):
+            raise InputError(f"slice_height must be finite or None, got {slice_height!r}")
+        self.slice_height = None if slice_height is None else float(slice_height)
+        initial_blocks = int(initial_blocks)
+        if initial_blocks < 1:
+            raise InputError(f"initial_blocks must be >= 1, got {initial_blocks}")
+        self._grid = o3d.t.geometry.VoxelBlockGrid(
+            ["tsdf", "weight", "state"],
+            [o3c.float32, o3c.float32, o3c.uint8],
+            [1, 1, 1],
+            self.voxel_size,
+            self.block_resolution,
+            initial_blocks,
+            o3c.Device("CPU:0"),
+        )
+        self._views: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._capacity = -1
+
+    # ------------------------------------------------------------------ storage
+    @property
+    def block_size(self) -> float:
+        """Edge of a block in metres."""
+        return self.voxel_size * self.block_resolution
+
+    @property
+    def layer_bounds(self) -> tuple[float, float]:
+        """z-range of the voxel centres that are updated (the slice layer in 2D)."""
+        if self.slice_height is None:
+            return (-math.inf, math.inf)
+        centre = round(self.slice_height / self.voxel_size) * self.voxel_size
+        half = 0.25 * self.voxel_size
+        return (centre - half, centre + half)
+
+    def _buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Flat zero-copy views (mean, precision, state) of the grid's buffers.
+
+        The hash map reallocates its buffers when it grows, so the views are
+        refreshed whenever the capacity has changed."""
+        capacity = self._grid.hashmap().capacity()
+        if self._views is None or capacity != self._capacity:
+            self._views = (
+                self._grid.attribute("tsdf").numpy().reshape(-1),
+                self._grid.attribute("weight").numpy().reshape(-1),
+                self._grid.attribute("state").numpy().reshape(-1),
+            )
+            self._capacity = capacity
+        return self._views
+
+    def _allocate(self, keys: np.ndarray) -> np.ndarray:
+        """Buffer indices of the blocks ``keys`` (M, 3), allocating (and clearing) new ones."""
+        hashmap = self._grid.hashmap()
+        keys_t = o3c.Tensor.from_numpy(np.ascontiguousarray(keys, dtype=np.int32))
+        buf, is_new = hashmap.activate(keys_t)
+        # activate may have rehashed: look the indices up again (NOTES.md).
+        buf, found = hashmap.find(keys_t)
+        buf = buf.numpy().astype(np.int64)
+        assert bool(found.numpy().all())
+        new = buf[is_new.numpy()]
+        if new.size:
+            mean, precision, state = self._buffers()
+            r3 = self.block_resolution ** 3
+            flat = (new[:, None] * r3 + np.arange(r3)[None, :]).reshape(-1)
+            mean[flat] = 0.0
+            precision[flat] = 0.0
+            state[flat] = VoxelState.UNKNOWN
+        return buf
+
+    def _active(self) -> tuple[np.ndarray, np.ndarray]:
+        """(keys (M, 3) int32, buffer indices (M,)) of all allocated blocks."""
+        hashmap = self._grid.hashmap()
+        buf = hashmap.active_buf_indices().numpy().astype(np.int64)
+        keys = hashmap.key_tensor().numpy()[buf]
+        return keys, buf
+
+    @property
+    def num_blocks(self) -> int:
+        """Number of allocated voxel blocks."""
+        return int(self._grid.hashmap().size())
+
+    @property
+    def memory_bytes(self) -> int:
+        """Bytes of voxel data held by the allocated blocks (mean, precision, state)."""
+        return self.num_blocks * self.block_resolution ** 3 * (4 + 4 + 1)
+
+    # -------------------------------------------------------------- integration
+    def integrate(self, depth: np.ndarray, sensor: Sensor, T_world_sensor: np.ndarray) -> None:
+        """Fuse one depth reading taken from ``T_world_sensor`` (Sec. III-A).
+
+        ``depth`` holds z-depths in metres of ``sensor.shape`` (NaN: no return).
+        """
+        kind, params = _sensor_params(sensor)
+        depth = check_depth(depth, sensor)
+        pose = check_pose(T_world_sensor, "T_world_sensor")
+        if sensor.noise_coeff <= 0.0:
+            raise InputError("sensor.noise_coeff must be > 0: the Gaussian TSDF needs a noise model (eq. 5)")
+        valid = np.isfinite(depth)
+        if not valid.any():
+            return
+        depth2d = depth.reshape(1, -1) if kind == K.ROW else depth
+        rot = np.ascontiguousarray(pose[:3, :3].T)
+        trans = -rot @ pose[:3, 3]
+        keys = self._candidate_keys(kind, params, sensor, pose, rot, trans, depth2d)
+        if keys.shape[0] == 0:
+            return
+        buf = self._allocate(keys)
+        mean, precision, state = self._buffers()
+        layer_lo, layer_hi = self.layer_bounds
+        K.integrate_blocks(
+            kind, params, rot, trans, depth2d, keys, buf * self.block_resolution ** 3,
+            mean, precision, state, self.block_resolution, self.voxel_size,
+            self.trunc_pos, self.trunc_neg, self.taper_eps, float(sensor.noise_coeff), self.depth_jump,
+            layer_lo, layer_hi,
+        )
+
+    def _candidate_keys(self, kind, params, sensor, pose, rot, trans, depth2d) -> np.ndarray:
+        """Keys of the blocks that the reading can touch: the frustum's bounding box,
+        culled block by block against the depth image."""
+        z_far = float(np.nanmax(depth2d)) + self.trunc_neg + self.voxel_size
+        rays = sensor.ray_directions().reshape(-1, 3).astype(np.float64)
+        if kind == K.PINHOLE:
+            corner_rays = rays[[0, sensor.width - 1, -sensor.width, -1]]
+        else:
+            ends = rays[[0, -1]]
+            pad = np.array([0.0, self.voxel_size, 0.0])
+            corner_rays = np.concatenate([ends + pad, ends - pad])
+        corners = (corner_rays * z_far) @ pose[:3, :3].T + pose[:3, 3]
+        corners = np.vstack([corners, pose[:3, 3]])
+        lo = np.floor(np.floor(corners.min(axis=0) / self.voxel_size) / self.block_resolution).astype(np.int32)
+        hi = np.floor(np.ceil(corners.max(axis=0) / self.voxel_size) / self.block_resolution).astype(np.int32)
+        layer_lo, layer_hi = self.layer_bounds
+        _, tmax, _ = K.depth_tiles(depth2d)
+        return K.candidate_blocks(
+            kind, params, rot, trans, depth2d, tmax, lo, hi, self.block_size,
+            self.trunc_neg, layer_lo, layer_hi, self.voxel_size,
+        )
+
+    # ------------------------------------------------------------------ queries
+    def query(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Belief at the voxels containing ``points`` (N, 3).
+
+        Returns ``(mean, variance, state)``: float64 arrays that are NaN except at
+        ``TSDF`` voxels, and the uint8 :class:`VoxelState` of each voxel.
+        """
+        points = np.asarray(points, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 3:
+            raise InputError(f"points must have shape (N, 3), got {points.shape}")
+        if not np.isfinite(points).all():
+            raise InputError("points contain NaN or infinite coordinates")
+        flat, found = self._flat_indices(np.round(points / self.voxel_size).astype(np.int64))
+        mean_buf, prec_buf, state_buf = self._buffers()
+        state = np.zeros(len(points), dtype=np.uint8)
+        state[found] = state_buf[flat[found]]
+        is_tsdf = state == VoxelState.TSDF
+        mean = np.full(len(points), np.nan)
+        variance = np.full(len(points), np.nan)
+        mean[is_tsdf] = mean_buf[flat[is_tsdf]]
+        variance[is_tsdf] = 1.0 / prec_buf[flat[is_tsdf]].astype(np.float64)
+        return mean, variance, state
+
+    def _flat_indices(self, voxel_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Flat buffer indices of integer voxel indices (N, 3), and whether their block exists."""
+        res = self.block_resolution
+        keys = np.floor_divide(voxel_idx, res)
+        local = voxel_idx - keys * res
+        flat = np.zeros(len(voxel_idx), dtype=np.int64)
+        if len(voxel_idx) == 0:
+            return flat, np.zeros(0, dtype=bool)
+        buf, found = self._grid.hashmap().find(o3c.Tensor.from_numpy(np.ascontiguousarray(keys, dtype=np.int32)))
+        buf = buf.numpy().astype(np.int64)
+        found = found.numpy().astype(bool)
+        flat[:] = buf * res ** 3 + (local[:, 2] * res + local[:, 1]) * res + local[:, 0]
+        return flat, found
+
+    def voxels(self, state: VoxelState | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """All allocated voxels (optionally only those in ``state``):
+        ``(centres (N, 3), mean (N,), variance (N,), state (N,))``; mean and
+        variance are NaN outside ``TSDF`` voxels."""
+        keys, buf = self._active()
+        res = self.block_resolution
+        r3 = res ** 3
+        mean_buf, prec_buf, state_buf = self._buffers()
+        flat = (buf[:, None] * r3 + np.arange(r3)[None, :]).reshape(-1)
+        st = state_buf[flat]
+        select = st != VoxelState.UNKNOWN if state is None else st == state
+        local = np.stack(np.unravel_index(np.arange(r3), (res, res, res))[::-1], axis=1)  # (x, y, z)
+        idx = (keys[:, None, :].astype(np.int64) * res + local[None, :, :]).reshape(-1, 3)[select]
+        flat = flat[select]
+        st = st[select]
+        mean = np.where(st == VoxelState.TSDF, mean_buf[flat], np.nan)
+        with np.errstate(divide="ignore"):
+            variance = np.where(st == VoxelState.TSDF, 1.0 / prec_buf[flat].astype(np.float64), np.nan)
+        return idx * self.voxel_size, mean, variance, st
+
+    # --------------------------------------------------------------- statistics
+    def _states_and_precisions(self) -> tuple[np.ndarray, np.ndarray]:
+        _, buf = self._active()
+        r3 = self.block_resolution ** 3
+        _, prec_buf, state_buf = self._buffers()
+        flat = (buf[:, None] * r3 + np.arange(r3)[None, :]).reshape(-1)
+        return state_buf[flat], prec_buf[flat]
+
+    @property
+    def num_tsdf_cells(self) -> int:
+        """Voxels holding an SDF belief (|m_i| within the truncation band)."""
+        state, _ = self._states_and_precisions()
+        return int(np.count_nonzero(state == VoxelState.TSDF))
+
+    @property
+    def num_seen_cells(self) -> int:
+        """Voxels observed at all (seen free or TSDF): the explored volume in cells (Fig. 5)."""
+        state, _ = self._states_and_precisions()
+        return int(np.count_nonzero(state != VoxelState.UNKNOWN))
+
+    def entropy(self) -> float:
+        """Differential entropy ``sum_i 1/2 log(2 pi e sigma_i^2)`` over the TSDF cells (eq. 20, Fig. 5)."""
+        state, precision = self._states_and_precisions()
+        prec = precision[state == VoxelState.TSDF].astype(np.float64)
+        return float(np.sum(0.5 * np.log(2.0 * math.pi * math.e / prec)))
+
+    def average_entropy(self) -> float:
+        """Entropy per TSDF cell (Fig. 5, middle); NaN for an empty map."""
+        n = self.num_tsdf_cells
+        return self.entropy() / n if n else math.nan
+
+    # ------------------------------------------------------------------ outputs
+    def extract_mesh(self) -> o3d.geometry.TriangleMesh:
+        """Triangle mesh of the zero crossing of the mean (marching cubes over TSDF voxels)."""
+        if self.num_blocks == 0:
+            return o3d.geometry.TriangleMesh()
+        # Only TSDF voxels have a positive weight (precision); everything else is skipped.
+        mesh = self._grid.extract_triangle_mesh(weight_threshold=1e-30).to_legacy()
+        return mesh
+
+    def save(self, path: str | Path) -> Path:
+        """Write the whole map (configuration and every allocated block) to one ``.npz`` file."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_name(path.name + ".npz")
+        keys, buf = self._active()
+        order = np.lexsort(keys.T[::-1])  # deterministic block order
+        keys, buf = keys[order], buf[order]
+        res = self.block_resolution
+        mean_buf, prec_buf, state_buf = self._buffers()
+        shape = (len(buf), res, res, res)
+        flat = (buf[:, None] * res ** 3 + np.arange(res ** 3)[None, :]).reshape(-1)
+        meta = {"format": _FORMAT, "version": _FORMAT_VERSION, **self.config()}
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with open(path, "wb") as f:
+                np.savez_compressed(
+                    f, meta=np.array(json.dumps(meta)), keys=keys.astype(np.int32),
+                    mean=mean_buf[flat].reshape(shape), precision=prec_buf[flat].reshape(shape),
+                    state=state_buf[flat].reshape(shape),
+                )
+        except OSError as exc:
+            raise MapFileError(f"cannot write map file {path}: {exc.strerror or exc}") from exc
+        return path
+
+    def config(self) -> dict:
+        """Constructor arguments that reproduce this map's configuration."""
+        return {
+            "voxel_size": self.voxel_size, "trunc_pos": self.trunc_pos, "trunc_neg": self.trunc_neg,
+            "taper_eps": self.taper_eps, "depth_jump": self.depth_jump,
+            "block_resolution": self.block_resolution, "slice_height": self.slice_height,
+        }
+
+    @classmethod
+    def load(cls, path: str | Path) -> "GaussianTSDF":
+        """Read a map written by :meth:`save`."""
+        path = Path(path)
+        if not path.is_file():
+            raise MapFileError(f"map file {path} does not exist")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                arrays = {name: data[name] for name in ("keys", "mean", "precision", "state")}
+        except (OSError, ValueError, KeyError, EOFError) as exc:
+            raise MapFileError(f"{path} is not a readable volexplore map file: {exc}") from exc
+        if meta.get("format") != _FORMAT or meta.get("version") != _FORMAT_VERSION:
+            raise MapFileError(f"{path} is not a volexplore map file (format {meta.get('format')!r})")
+        meta.pop("format")
+        meta.pop("version")
+        keys = arrays["keys"]
+        tsdf = cls(**meta, initial_blocks=max(1, 2 * len(keys)))
+        res = tsdf.block_resolution
+        if arrays["mean"].shape != (len(keys), res, res, res):
+            raise MapFileError(f"{path}: block arrays do not match the block resolution {res}")
+        if len(keys):
+            buf = tsdf._allocate(keys)
+            mean_buf, prec_buf, state_buf = tsdf._buffers()
+            flat = (buf[:, None] * res ** 3 + np.arange(res ** 3)[None, :]).reshape(-1)
+            mean_buf[flat] = arrays["mean"].reshape(-1)
+            prec_buf[flat] = arrays["precision"].reshape(-1)
+            state_buf[flat] = arrays["state"].reshape(-1)
+        return tsdf
