@@ -1,0 +1,265 @@
+"""Gaussian TSDF update (Sec. III-A, III-C) against hand computations."""
+
+import math
+
+import numpy as np
+import pytest
+
+import volexplore as vx
+from volexplore.errors import InputError, MapFileError
+from volexplore.robot import T_BODY_CAMERA
+from volexplore.tsdf import VoxelState
+
+VOXEL = 0.05
+LAMBDA = 1.425e-3  # eq. (23)
+
+
+def small_camera():
+    return vx.PinholeCamera.from_fov(64, 48, 58.0, min_range=0.3, max_range=6.0)
+
+
+def wall(camera, r):
+    return np.full(camera.shape, r, dtype=np.float32)
+
+
+def bilinear_alpha_sq(camera, points_cam):
+    """sum_k alpha_k^2 of the bilinear association of camera-frame points (eq. 7)."""
+    u = camera.fx * points_cam[:, 0] / points_cam[:, 2] + camera.cx
+    v = camera.fy * points_cam[:, 1] / points_cam[:, 2] + camera.cy
+    fu, fv = u - np.floor(u), v - np.floor(v)
+    return ((1 - fu) ** 2 + fu ** 2) * ((1 - fv) ** 2 + fv ** 2)
+
+
+def column_points(z_values, xy=((0.0, 0.0), (0.1, 0.05), (-0.2, 0.15), (0.35, -0.3))):
+    return np.array([[x, y, z] for x, y in xy for z in z_values])
+
+
+def test_fronto_parallel_wall_variance_is_alpha_weighted_over_K():
+    """K views of a wall at range r: sigma^2 = (sum_k alpha_k^2) lambda(r^2)^2 / K (eq. 7, 10)."""
+    cam = small_camera()
+    r, K = 2.0, 7
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+    for _ in range(K):
+        tsdf.integrate(wall(cam, r), cam, np.eye(4))
+    pts = column_points([1.75, 1.8, 1.9, 1.95, 2.0])  # h = 0.25 .. 0 in front of the wall
+    mean, var, state = tsdf.query(pts)
+    assert np.all(state == VoxelState.TSDF)
+    lam2 = (LAMBDA * r * r) ** 2
+    expected = bilinear_alpha_sq(cam, pts) * lam2 / K
+    np.testing.assert_allclose(var, expected, rtol=1e-5)
+    assert np.all(var >= 0.25 * lam2 / K * (1 - 1e-6)) and np.all(var <= lam2 / K * (1 + 1e-6))
+    np.testing.assert_allclose(mean, r - pts[:, 2], atol=1e-6)
+
+
+def test_row_sensor_wall_variance_between_half_and_one():
+    row = vx.RowSensor(181, 90.0, min_range=0.3, max_range=6.0)
+    T = T_BODY_CAMERA.copy()
+    T[2, 3] = 0.5  # 2D robot at the origin, sensor plane at z = 0.5, looking along +x
+    r, K = 2.0, 5
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3, slice_height=0.5)
+    for _ in range(K):
+        tsdf.integrate(np.full(row.shape, r, np.float32), row, T)
+    lam2 = (LAMBDA * r * r) ** 2
+    ys = np.array([0.0, 0.1, -0.35, 0.6])
+    pts = np.array([[x, y, 0.5] for y in ys for x in (1.8, 1.9, 2.0)])
+    mean, var, state = tsdf.query(pts)
+    assert np.all(state == VoxelState.TSDF)
+    # Hand computation: the two rays bracketing the voxel in the image plane (eq. 6).
+    tan_j = np.tan(row.angles)
+    u = -pts[:, 1] / pts[:, 0]  # camera x = -world y, camera z = world x
+    j1 = np.searchsorted(tan_j, u, side="right") - 1
+    alpha = (tan_j[j1 + 1] - u) / (tan_j[j1 + 1] - tan_j[j1])
+    expected = (alpha ** 2 + (1 - alpha) ** 2) * lam2 / K
+    np.testing.assert_allclose(var, expected, rtol=1e-5)
+    assert np.all(var >= 0.5 * lam2 / K * (1 - 1e-6)) and np.all(var <= lam2 / K * (1 + 1e-6))
+    # The centre voxel lies on ray 90 exactly: alpha = 1.
+    np.testing.assert_allclose(var[0:3], lam2 / K, rtol=1e-5)
+
+
+def test_slice_mode_updates_one_layer_only():
+    row = vx.RowSensor(181, 90.0)
+    T = T_BODY_CAMERA.copy()
+    T[2, 3] = 0.5
+    tsdf = vx.GaussianTSDF(VOXEL, slice_height=0.5)
+    tsdf.integrate(np.full(row.shape, 2.0, np.float32), row, T)
+    _, _, state = tsdf.query(np.array([[1.9, 0, 0.5], [1.9, 0, 0.55], [1.9, 0, 0.45], [1.0, 0, 0.5]]))
+    assert list(state) == [VoxelState.TSDF, VoxelState.UNKNOWN, VoxelState.UNKNOWN, VoxelState.SEEN_FREE]
+    centres, _, _, st = tsdf.voxels()
+    assert np.allclose(centres[:, 2], 0.5)
+    # A pinhole camera feeding a slice map also updates that layer only.
+    cam = small_camera()
+    sliced = vx.GaussianTSDF(VOXEL, slice_height=0.5)
+    sliced.integrate(wall(cam, 2.0), cam, T)
+    centres, _, _, _ = sliced.voxels()
+    assert len(centres) > 0 and np.allclose(centres[:, 2], 0.5)
+
+
+def test_first_observation_initialises_with_measurement():
+    cam = small_camera()
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+    r = 2.02
+    tsdf.integrate(wall(cam, r), cam, np.eye(4))
+    pts = column_points([1.8, 1.9, 2.0])
+    mean, var, _ = tsdf.query(pts)
+    np.testing.assert_allclose(mean, r - pts[:, 2], atol=1e-6)
+    np.testing.assert_allclose(var, bilinear_alpha_sq(cam, pts) * (LAMBDA * r * r) ** 2, rtol=1e-5)
+
+
+def test_kalman_update_matches_eq10_by_hand():
+    """Two views from different ranges: eq. (10) (gain form) computed by hand."""
+    cam = small_camera()
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+    r1, r2 = 2.0, 3.0
+    T2 = np.eye(4)
+    T2[2, 3] = -1.0  # the second view from one metre farther back: same wall at z = 2
+    tsdf.integrate(wall(cam, r1), cam, np.eye(4))
+    depth2 = wall(cam, r2)
+    tsdf.integrate(depth2, cam, T2)
+    p = np.array([[0.0, 0.0, 1.9]])
+    mean, var, _ = tsdf.query(p)
+    pc1, pc2 = p, p - T2[:3, 3]
+    z1 = bilinear_alpha_sq(cam, pc1) * (LAMBDA * r1 ** 2) ** 2
+    z2 = bilinear_alpha_sq(cam, pc2) * (LAMBDA * r2 ** 2) ** 2
+    mu, s2 = 0.1, z1  # first observation
+    k = s2 / (s2 + z2)
+    mu = mu + k * (0.1 - mu)
+    s2 = (1 - k) * s2
+    np.testing.assert_allclose(var, s2, rtol=1e-5)
+    np.testing.assert_allclose(mean, mu, atol=1e-6)
+
+
+def test_mean_error_shrinks_like_sigma_over_sqrt_K():
+    cam = vx.PinholeCamera.from_fov(160, 120, 58.0, min_range=0.3, max_range=6.0)
+    r = 3.0
+    rng = np.random.default_rng(3)
+    pts = np.stack(np.meshgrid(np.arange(-0.6, 0.61, 0.05), np.arange(-0.4, 0.41, 0.05),
+                               [2.8, 2.85, 2.9, 2.95], indexing="ij"), -1).reshape(-1, 3)
+    errors = {}
+    for K in (1, 16):
+        tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+        for _ in range(K):
+            noisy = (r + rng.normal(0.0, LAMBDA * r * r, cam.shape)).astype(np.float32)
+            tsdf.integrate(noisy, cam, np.eye(4))
+        mean, var, state = tsdf.query(pts)
+        assert np.all(state == VoxelState.TSDF)
+        err = mean - (r - pts[:, 2])
+        predicted = bilinear_alpha_sq(cam, pts) * (LAMBDA * r * r) ** 2 / K
+        # Normalised squared error averages to one: the stored variance is honest.
+        assert 0.75 < np.mean(err ** 2 / predicted) < 1.3
+        errors[K] = math.sqrt(np.mean(err ** 2))
+    assert 3.2 < errors[1] / errors[16] < 4.8  # sqrt(16) = 4
+
+
+def test_weight_taper_and_truncations():
+    """Sec. III-C taper and the asymmetric truncation band (-trunc_neg, trunc_pos]."""
+    cam = small_camera()
+    trunc_pos, trunc_neg, eps = 0.3, 0.1, 0.05
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=trunc_pos, trunc_neg=trunc_neg, taper_eps=eps)
+    r = 2.02
+    tsdf.integrate(wall(cam, r), cam, np.eye(4))
+    zs = [1.0, 1.7, 1.75, 2.0, 2.05, 2.1, 2.15, 2.5]
+    pts = column_points(zs, xy=((0.0, 0.0),))
+    mean, var, state = tsdf.query(pts)
+    h = r - np.array(zs)  # 1.02, 0.32, 0.27, 0.02, -0.03, -0.08, -0.13, -0.48
+    expected_state = [VoxelState.SEEN_FREE, VoxelState.SEEN_FREE, VoxelState.TSDF, VoxelState.TSDF,
+                      VoxelState.TSDF, VoxelState.TSDF, VoxelState.UNKNOWN, VoxelState.UNKNOWN]
+    assert list(state) == expected_state
+    assert np.isnan(mean[[0, 1, 6, 7]]).all() and np.isnan(var[[0, 1, 6, 7]]).all()
+    zeta2 = bilinear_alpha_sq(cam, pts) * (LAMBDA * r * r) ** 2
+    # w = 1 for -eps < h < trunc_pos; w = (delta - eps) / (h + delta) for -delta < h < -eps.
+    w = np.array([1.0, 1.0, (trunc_neg - eps) / (h[5] + trunc_neg)])
+    np.testing.assert_allclose(var[[2, 3, 4, 5]], zeta2[[2, 3, 4, 5]] * np.r_[1.0, w], rtol=1e-5)
+    assert w[2] == pytest.approx(2.5)
+
+
+def test_no_return_and_out_of_view_leave_voxels_unknown():
+    cam = small_camera()
+    tsdf = vx.GaussianTSDF(VOXEL)
+    depth = wall(cam, 2.0)
+    depth[:, : cam.width // 2] = np.nan  # left half: no return
+    tsdf.integrate(depth, cam, np.eye(4))
+    _, _, state = tsdf.query(np.array([[-0.5, 0.0, 1.0], [0.5, 0.0, 1.0], [0.0, 0.0, -1.0], [5.0, 0, 1.0]]))
+    assert list(state) == [VoxelState.UNKNOWN, VoxelState.SEEN_FREE, VoxelState.UNKNOWN, VoxelState.UNKNOWN]
+
+
+def test_depth_discontinuity_does_not_create_mid_air_surface():
+    cam = small_camera()
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+    depth = wall(cam, 3.0)
+    depth[:, cam.width // 2:] = 1.0  # a box edge in front of a far wall
+    tsdf.integrate(depth, cam, np.eye(4))
+    centres, mean, _, state = tsdf.voxels(VoxelState.TSDF)
+    # No TSDF voxel may sit halfway between the two surfaces (z in (1.2, 2.6)).
+    assert not np.any((centres[:, 2] > 1.2) & (centres[:, 2] < 2.6))
+
+
+def test_statistics_and_entropy():
+    cam = small_camera()
+    tsdf = vx.GaussianTSDF(VOXEL)
+    assert tsdf.num_tsdf_cells == 0 and tsdf.entropy() == 0.0
+    tsdf.integrate(wall(cam, 2.0), cam, np.eye(4))
+    centres, mean, var, state = tsdf.voxels()
+    n_tsdf = int(np.sum(state == VoxelState.TSDF))
+    assert tsdf.num_tsdf_cells == n_tsdf > 0
+    assert tsdf.num_seen_cells == len(state) > n_tsdf
+    v = var[state == VoxelState.TSDF]
+    assert tsdf.entropy() == pytest.approx(np.sum(0.5 * np.log(2 * np.pi * np.e * v)), rel=1e-9)
+    assert tsdf.average_entropy() == pytest.approx(tsdf.entropy() / n_tsdf)
+
+
+def test_extracted_mesh_lies_on_the_wall():
+    cam = small_camera()
+    tsdf = vx.GaussianTSDF(VOXEL)
+    r = 2.02
+    tsdf.integrate(wall(cam, r), cam, np.eye(4))
+    mesh = tsdf.extract_mesh()
+    v = np.asarray(mesh.vertices)
+    assert len(mesh.triangles) > 100
+    np.testing.assert_allclose(v[:, 2], r, atol=1e-4)
+
+
+def test_save_load_round_trip(tmp_path):
+    cam = small_camera()
+    rng = np.random.default_rng(0)
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.25, trunc_neg=0.12, taper_eps=0.04)
+    for k in range(3):
+        T = np.eye(4)
+        T[0, 3] = 0.1 * k
+        tsdf.integrate((2.0 + rng.normal(0, 0.01, cam.shape)).astype(np.float32), cam, T)
+    path = tsdf.save(tmp_path / "map.npz")
+    loaded = vx.GaussianTSDF.load(path)
+    assert loaded.config() == tsdf.config()
+    a, b = tsdf.voxels(), loaded.voxels()
+    order_a, order_b = np.lexsort(a[0].T), np.lexsort(b[0].T)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x[order_a], y[order_b])
+    assert loaded.entropy() == tsdf.entropy()
+    assert loaded.num_seen_cells == tsdf.num_seen_cells
+
+
+def test_bad_inputs_raise_clear_errors(tmp_path):
+    cam = small_camera()
+    tsdf = vx.GaussianTSDF(VOXEL)
+    with pytest.raises(InputError, match="shape"):
+        tsdf.integrate(np.ones((10, 10), np.float32), cam, np.eye(4))
+    with pytest.raises(InputError, match="dtype"):
+        tsdf.integrate(np.ones(cam.shape, np.int32), cam, np.eye(4))
+    bad = np.eye(4)
+    bad[0, 0] = np.nan
+    with pytest.raises(InputError, match="T_world_sensor"):
+        tsdf.integrate(wall(cam, 2.0), cam, bad)
+    with pytest.raises(InputError, match="T_world_sensor"):
+        tsdf.integrate(wall(cam, 2.0), cam, np.diag([2.0, 1, 1, 1]))
+    for voxel in (0.0, -0.1, float("nan")):
+        with pytest.raises(InputError, match="voxel_size"):
+            vx.GaussianTSDF(voxel)
+    with pytest.raises(InputError, match="taper_eps"):
+        vx.GaussianTSDF(VOXEL, trunc_neg=0.1, taper_eps=0.1)
+    with pytest.raises(MapFileError, match="does not exist"):
+        vx.GaussianTSDF.load(tmp_path / "missing.npz")
+    garbage = tmp_path / "garbage.npz"
+    garbage.write_bytes(b"not a map")
+    with pytest.raises(MapFileError, match="not a readable"):
+        vx.GaussianTSDF.load(garbage)
+    with pytest.raises(InputError, match="points"):
+        tsdf.query(np.zeros((3, 2)))
