@@ -74,17 +74,22 @@ def depth_tiles(depth2d):
 
 
 @njit(cache=True)
-def candidate_blocks(kind, params, rot, trans, depth2d, tmax, key_lo, key_hi,
-                     block_size, trunc_neg, layer_lo, layer_hi, voxel_size):
+def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo, key_hi,
+                     block_size, trunc_pos, trunc_neg, layer_lo, layer_hi, voxel_size):
     """Block keys (M, 3) inside ``[key_lo, key_hi]`` that the depth image can touch:
     some voxel of the block projects into the image in front of, or within the
     negative truncation behind, a measured surface.  ``rot``/``trans`` map world
-    points into the sensor frame.  Conservative: it never misses a block."""
+    points into the sensor frame.  Conservative: it never misses a block.
+
+    Also returns, per block, whether *every* voxel of it is seen free (the block
+    projects wholly inside the image onto valid pixels, all farther than its far
+    side plus ``trunc_pos``): those blocks skip the per-voxel association."""
     h, w = depth2d.shape
     nx = key_hi[0] - key_lo[0] + 1
     ny = key_hi[1] - key_lo[1] + 1
     nz = key_hi[2] - key_lo[2] + 1
     out = np.empty((nx * ny * nz, 3), dtype=np.int32)
+    all_free = np.zeros(nx * ny * nz, dtype=np.bool_)
     count = 0
     half_voxel = 0.5 * voxel_size
     for bx in range(key_lo[0], key_hi[0] + 1):
@@ -142,25 +147,31 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmax, key_lo, key_hi,
                     r1 = min(h - 1, int(math.ceil(vmax)))
                     if c0 > c1 or r0 > r1:
                         continue
-                # Farthest surface over the footprint (tile maxima are conservative).
+                # Nearest and farthest surface over the footprint (tiles are conservative).
                 dmax = -np.inf
+                dmin = np.inf
+                valid = True
                 for ti in range(r0 // TILE, r1 // TILE + 1):
                     for tj in range(c0 // TILE, c1 // TILE + 1):
-                        if tmax[ti, tj] > dmax:
-                            dmax = tmax[ti, tj]
+                        dmax = max(dmax, tmax[ti, tj])
+                        dmin = min(dmin, tmin[ti, tj])
+                        valid = valid and tall[ti, tj]
                 if dmax == -np.inf:
                     continue
                 if zmin > dmax + trunc_neg:
                     continue
+                inside = (not behind) and umin >= 0.0 and umax <= w - 1.0 and vmin >= 0.0 and vmax <= h - 1.0
+                all_free[count] = (kind == PINHOLE and inside and valid and zmax + trunc_pos < dmin
+                                   and layer_lo == -np.inf and layer_hi == np.inf)
                 out[count, 0] = bx
                 out[count, 1] = by
                 out[count, 2] = bz
                 count += 1
-    return out[:count]
+    return out[:count], all_free[:count]
 
 
 @njit(cache=True, parallel=True)
-def integrate_blocks(kind, params, rot, trans, depth2d, keys, flat_base,
+def integrate_blocks(kind, params, rot, trans, depth2d, keys, all_free, flat_base,
                      mean, precision, state, block_res, voxel_size,
                      trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
                      layer_lo, layer_hi):
@@ -177,6 +188,11 @@ def integrate_blocks(kind, params, rot, trans, depth2d, keys, flat_base,
     half_voxel = 0.5 * voxel_size
     for b in prange(keys.shape[0]):
         base = flat_base[b]
+        if all_free[b]:
+            for i in range(base, base + r3):
+                if state[i] == UNKNOWN:
+                    state[i] = SEEN_FREE
+            continue
         ox = keys[b, 0] * block_res
         oy = keys[b, 1] * block_res
         oz = keys[b, 2] * block_res

@@ -550,59 +550,78 @@ def _grid_cells(size_x: float, size_y: float, resolution: float) -> tuple[int, i
     return rows, cols
 
 
+def _place_circles(rng: np.random.Generator, num_circles: int, size: float, wall: float,
+                   radius_range: tuple[float, float], clearance: float, wall_clearance: float,
+                   start_clearance: float, batch: int = 256, max_empty_batches: int = 20,
+                   max_restarts: int = 50) -> Optional[np.ndarray]:
+    """Random sequential placement of circles ``(n, 3)`` = (cx, cy, r), or None.
+
+    Each step draws a batch of candidate (radius, centre) pairs and keeps the
+    first one that respects every clearance; after ``max_empty_batches`` batches
+    without a valid candidate the layout is jammed and placement restarts.
+    """
+    centre = np.array([size / 2.0, size / 2.0])
+    for _ in range(max_restarts):
+        circles = np.empty((0, 3))
+        empty = 0
+        while circles.shape[0] < num_circles and empty < max_empty_batches:
+            r = rng.uniform(radius_range[0], radius_range[1], size=batch)
+            margin = wall + wall_clearance + r
+            span = size - 2.0 * margin
+            c = margin[:, None] + rng.random((batch, 2)) * np.maximum(span, 0.0)[:, None]
+            ok = (span > 0) & (np.linalg.norm(c - centre, axis=1) >= r + start_clearance)
+            gaps = np.linalg.norm(c[:, None, :] - circles[None, :, :2], axis=2) - circles[None, :, 2] - r[:, None]
+            ok &= np.all(gaps >= clearance, axis=1)
+            if not np.any(ok):
+                empty += 1
+                continue
+            k = int(np.argmax(ok))
+            circles = np.vstack([circles, [c[k, 0], c[k, 1], r[k]]])
+        if circles.shape[0] == num_circles:
+            return circles
+    return None
+
+
 def random_circles_map(size: float = 10.0, num_circles: int = 12,
                        radius_range: tuple[float, float] = (0.3, 0.8), seed: int = 0,
                        resolution: float = GENERATED_RESOLUTION, clearance: float = 1.2,
-                       start_clearance: float = 0.6) -> OccupancyMap:
+                       wall_clearance: float = 0.6, start_clearance: float = 0.6) -> OccupancyMap:
     """Sec. VI's first environment: a square room with random circular obstacles.
 
-    The room is ``size x size`` m with a border wall two cells thick.  Circle
-    centres and radii are drawn from ``np.random.default_rng(seed)`` and rejected
-    unless the gap to every other circle and to the walls is at least
-    ``clearance`` (1.2 m lets a 0.3 m robot pass anywhere) and the room centre
-    keeps ``start_clearance`` to every circle (a free start pose).
+    The room is ``size x size`` m with a border wall two cells thick.  Circles
+    (radius uniform in ``radius_range``) are placed at random with
+    ``np.random.default_rng(seed)``, rejecting any whose gap to another circle is
+    below ``clearance`` (1.2 m: a 0.3 m robot passes between any two with margin),
+    whose gap to the inner wall face is below ``wall_clearance`` (0.6 m = the
+    robot's diameter; 1.2 m there too makes 12 circles jam for many seeds), or
+    that come within ``start_clearance`` of the room centre (a free start pose).
     Raises :class:`InputError` if ``num_circles`` circles do not fit.
     """
     size = _check_positive(size, "size")
     resolution = _check_positive(resolution, "resolution")
     seed = _check_seed(seed)
     clearance = _check_nonneg(clearance, "clearance")
+    wall_clearance = _check_nonneg(wall_clearance, "wall_clearance")
     start_clearance = _check_nonneg(start_clearance, "start_clearance")
     if isinstance(num_circles, bool) or not isinstance(num_circles, (int, np.integer)) or num_circles < 0:
         raise InputError(f"num_circles must be a non-negative integer, got {num_circles!r}")
+    if len(radius_range) != 2:
+        raise InputError(f"radius_range must be (min, max), got {radius_range!r}")
     r_min, r_max = (_check_positive(v, "radius_range") for v in radius_range)
     if r_min > r_max:
         raise InputError(f"radius_range must be (min, max) with min <= max, got {radius_range!r}")
     rows, cols = _grid_cells(size, size, resolution)
-    wall = 2 * resolution
-    centre = np.array([size / 2.0, size / 2.0])
-    rng = np.random.default_rng(seed)
-    circles = np.empty((0, 3))
-    max_attempts = 1000 * max(num_circles, 1)
-    for _ in range(max_attempts):  # rejection sampling: one candidate per iteration
-        if circles.shape[0] == num_circles:
-            break
-        r = rng.uniform(r_min, r_max)
-        margin = wall + clearance + r
-        if margin >= size - margin:
-            break
-        c = rng.uniform(margin, size - margin, size=2)
-        if np.linalg.norm(c - centre) < r + start_clearance:
-            continue
-        gaps = np.linalg.norm(circles[:, :2] - c, axis=1) - circles[:, 2] - r
-        if np.all(gaps >= clearance):
-            circles = np.vstack([circles, [c[0], c[1], r]])
-    if circles.shape[0] < num_circles:
+    circles = _place_circles(np.random.default_rng(seed), int(num_circles), size, 2 * resolution,
+                             (r_min, r_max), clearance, wall_clearance, start_clearance)
+    if circles is None:
         raise InputError(f"could not place {num_circles} circles of radius {radius_range} with "
                          f"clearance {clearance} m in a {size} m room; use fewer or smaller circles")
-    occ = OccupancyMap(np.zeros((rows, cols), dtype=bool), resolution)
-    xy = occ.cell_centers().reshape(-1, 1, 2)
+    xy = OccupancyMap(np.zeros((rows, cols), dtype=bool), resolution).cell_centers().reshape(-1, 1, 2)
     inside = np.any(np.sum((xy - circles[None, :, :2]) ** 2, axis=2) <= circles[None, :, 2] ** 2, axis=1)
     occupied = inside.reshape(rows, cols)
     occupied[:2, :] = occupied[-2:, :] = True
     occupied[:, :2] = occupied[:, -2:] = True
-    occ.occupied = occupied
-    return occ
+    return OccupancyMap(occupied, resolution)
 
 
 #: Hallway layout (Sec. VI, second environment), metres, as (x0, x1, y0, y1) free boxes.
@@ -824,7 +843,8 @@ class Scene:
         ``e3^T R^T (x_j - p)`` of eq. (5).  All rays go to one ``cast_rays`` call.
         NaN marks a miss or a true z-depth outside ``[min_range, max_range]``.  With
         a numpy ``Generator`` ``rng``, valid readings get Gaussian noise of standard
-        deviation ``sensor_noise(z)`` (eq. 4-5, 23); ``rng=None`` is noise-free.
+        deviation ``sensor_noise(z)`` (eq. 4-5, 23), clipped at 0; ``rng=None`` is
+        noise-free.  The range limits apply to the true (noise-free) depth.
         """
         T = check_pose_batch(poses, "poses")
         if T.ndim != 3:
@@ -838,7 +858,7 @@ class Scene:
             return np.empty((0, *shape), dtype=np.float32)
         rays = np.empty((n_pose, n_ray, 6), dtype=np.float32)
         rays[..., :3] = T[:, None, :3, 3]
-        rays[..., 3:] = np.einsum("pij,nj->pni", T[:, :3, :3], dirs)
+        rays[..., 3:] = dirs[None] @ np.swapaxes(T[:, :3, :3], 1, 2)  # R rho_j for every pose
         hits = self.raycasting_scene.cast_rays(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6)))
         depth = hits["t_hit"].numpy().astype(np.float32, copy=True)
         valid = np.isfinite(depth) & (depth >= sensor.min_range) & (depth <= sensor.max_range)
@@ -897,7 +917,7 @@ class Scene:
         cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         area = 0.5 * np.linalg.norm(cross, axis=1)
         if self.is_2d:
-            area = np.where(np.abs(cross[:, 2]) < 1e-9 * (2 * area + 1e-300), area, 0.0)
+            area = np.where(np.abs(cross[:, 2]) <= 1e-9 * 2.0 * area, area, 0.0)  # vertical faces
         if area.sum() <= 0:
             raise SceneError(f"scene {self.name!r}: the surface has zero area")
         rng = np.random.default_rng(seed)

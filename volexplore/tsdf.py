@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
 
@@ -68,6 +69,21 @@ def _sensor_params(sensor: Sensor) -> tuple[int, np.ndarray]:
         angles = sensor.angles
         return K.ROW, np.array([angles[0], angles[1] - angles[0], sensor.num_rays], dtype=np.float64)
     raise InputError(f"sensor must be a PinholeCamera or RowSensor, got {type(sensor).__name__}")
+
+
+@dataclass(frozen=True)
+class MapView:
+    """A read-only snapshot of the map for the JIT-compiled predictors: a dense table
+    from block coordinates to buffer slots over the allocated blocks' bounding box,
+    and the flat voxel buffers (see :mod:`volexplore._predict`)."""
+
+    key_origin: np.ndarray  # (3,) int64: block coordinates of table[0, 0, 0]
+    table: np.ndarray  # (nx, ny, nz) int64: buffer slot, or -1 where no block exists
+    mean: np.ndarray
+    precision: np.ndarray
+    state: np.ndarray
+    block_resolution: int
+    voxel_size: float
 
 
 class GaussianTSDF:
@@ -190,6 +206,44 @@ class GaussianTSDF:
         keys = hashmap.key_tensor().numpy()[buf]
         return keys, buf
 
+    def view(self) -> MapView:
+        """A :class:`MapView` of the current map (invalidated by the next integration)."""
+        keys, buf = self._active()
+        mean, precision, state = self._buffers()
+        if len(keys) == 0:
+            table = np.full((1, 1, 1), -1, dtype=np.int64)
+            origin = np.zeros(3, dtype=np.int64)
+        else:
+            origin = keys.min(axis=0).astype(np.int64)
+            extent = keys.max(axis=0).astype(np.int64) - origin + 1
+            table = np.full(tuple(extent), -1, dtype=np.int64)
+            k = keys.astype(np.int64) - origin
+            table[k[:, 0], k[:, 1], k[:, 2]] = buf
+        return MapView(origin, table, mean, precision, state, self.block_resolution, self.voxel_size)
+
+    def mark_free(self, centres: np.ndarray, radius: float) -> None:
+        """Mark every unknown voxel within ``radius`` of ``centres`` (N, 3) as seen free.
+
+        The robot's own body occupies that space, so it is free (proprioception, not
+        a measurement: no SDF value is stored).  In the 2D slice mode only the slice
+        layer is marked."""
+        centres = np.atleast_2d(np.asarray(centres, dtype=np.float64))
+        r = int(math.ceil(radius / self.voxel_size))
+        offsets = np.stack(np.meshgrid(*(np.arange(-r, r + 1),) * 3, indexing="ij"), -1).reshape(-1, 3)
+        if self.slice_height is not None:
+            offsets = offsets[offsets[:, 2] == 0]
+            centres = centres.copy()
+            centres[:, 2] = self.slice_height
+        idx = (np.round(centres / self.voxel_size).astype(np.int64)[:, None, :] + offsets[None]).reshape(-1, 3)
+        keep = np.linalg.norm(idx * self.voxel_size - np.repeat(centres, len(offsets), axis=0), axis=1) <= radius
+        idx = np.unique(idx[keep], axis=0)
+        keys = np.unique(np.floor_divide(idx, self.block_resolution), axis=0)
+        self._allocate(keys)
+        flat, _ = self._flat_indices(idx)
+        state = self._buffers()[2]
+        unknown = state[flat] == VoxelState.UNKNOWN
+        state[flat[unknown]] = VoxelState.SEEN_FREE
+
     @property
     def num_blocks(self) -> int:
         """Number of allocated voxel blocks."""
@@ -217,14 +271,14 @@ class GaussianTSDF:
         depth2d = depth.reshape(1, -1) if kind == K.ROW else depth
         rot = np.ascontiguousarray(pose[:3, :3].T)
         trans = -rot @ pose[:3, 3]
-        keys = self._candidate_keys(kind, params, sensor, pose, rot, trans, depth2d)
+        keys, all_free = self._candidate_keys(kind, params, sensor, pose, rot, trans, depth2d)
         if keys.shape[0] == 0:
             return
         buf = self._allocate(keys)
         mean, precision, state = self._buffers()
         layer_lo, layer_hi = self.layer_bounds
         K.integrate_blocks(
-            kind, params, rot, trans, depth2d, keys, buf * self.block_resolution ** 3,
+            kind, params, rot, trans, depth2d, keys, all_free, buf * self.block_resolution ** 3,
             mean, precision, state, self.block_resolution, self.voxel_size,
             self.trunc_pos, self.trunc_neg, self.taper_eps, float(sensor.noise_coeff), self.depth_jump,
             layer_lo, layer_hi,
@@ -234,22 +288,23 @@ class GaussianTSDF:
         """Keys of the blocks that the reading can touch: the frustum's bounding box,
         culled block by block against the depth image."""
         z_far = float(np.nanmax(depth2d)) + self.trunc_neg + self.voxel_size
-        rays = sensor.ray_directions().reshape(-1, 3).astype(np.float64)
         if kind == K.PINHOLE:
-            corner_rays = rays[[0, sensor.width - 1, -sensor.width, -1]]
+            u = (np.array([0.0, sensor.width - 1.0]) - sensor.cx) / sensor.fx
+            v = (np.array([0.0, sensor.height - 1.0]) - sensor.cy) / sensor.fy
+            corner_rays = np.array([[u[i], v[j], 1.0] for i in (0, 1) for j in (0, 1)])
         else:
-            ends = rays[[0, -1]]
-            pad = np.array([0.0, self.voxel_size, 0.0])
-            corner_rays = np.concatenate([ends + pad, ends - pad])
+            half = math.tan(math.radians(sensor.hfov_deg) / 2.0)
+            pad = self.voxel_size / z_far
+            corner_rays = np.array([[sx * half, sy * pad, 1.0] for sx in (-1, 1) for sy in (-1, 1)])
         corners = (corner_rays * z_far) @ pose[:3, :3].T + pose[:3, 3]
         corners = np.vstack([corners, pose[:3, 3]])
         lo = np.floor(np.floor(corners.min(axis=0) / self.voxel_size) / self.block_resolution).astype(np.int32)
         hi = np.floor(np.ceil(corners.max(axis=0) / self.voxel_size) / self.block_resolution).astype(np.int32)
         layer_lo, layer_hi = self.layer_bounds
-        _, tmax, _ = K.depth_tiles(depth2d)
+        tmin, tmax, tall = K.depth_tiles(depth2d)
         return K.candidate_blocks(
-            kind, params, rot, trans, depth2d, tmax, lo, hi, self.block_size,
-            self.trunc_neg, layer_lo, layer_hi, self.voxel_size,
+            kind, params, rot, trans, depth2d, tmin, tmax, tall, lo, hi, self.block_size,
+            self.trunc_pos, self.trunc_neg, layer_lo, layer_hi, self.voxel_size,
         )
 
     # ------------------------------------------------------------------ queries

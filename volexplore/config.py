@@ -1,0 +1,201 @@
+"""Typed configuration, loadable from TOML.
+
+Defaults follow the paper where it gives a value (Sec. VI: Kinect noise of eq. 23,
+asymmetric truncation with ``trunc_pos`` = robot radius + safety margin and
+``trunc_neg`` = two voxels) and otherwise a Kinect-like indoor robot.  Every
+TOML table maps to one dataclass; an unknown key or a value of the wrong type is
+a :class:`~volexplore.errors.ConfigError` that names it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import ConfigError
+from .sensors import KINECT_NOISE_COEFF, PinholeCamera, RowSensor
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+@dataclass
+class SensorConfig:
+    """Depth sensor.  ``kind = "camera"`` (3D) or ``"row"`` (the paper's single depth row, 2D)."""
+
+    kind: str = "camera"
+    width: int = 640  #: camera image width (pixels)
+    height: int = 480  #: camera image height (pixels)
+    hfov_deg: float = 58.0  #: horizontal field of view (Kinect: about 58 x 45 degrees)
+    vfov_deg: float = 45.0  #: vertical field of view (camera only)
+    num_rays: int = 640  #: rays of the row sensor (one Kinect row)
+    min_range: float = 0.5  #: closest valid z-depth, m
+    max_range: float = 4.5  #: farthest valid z-depth, m
+    noise_coeff: float = KINECT_NOISE_COEFF  #: lambda(z^2) = noise_coeff * z^2 (eq. 23)
+    planning_scale: float = 0.125  #: resolution factor of the camera used for prediction
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("camera", "row"):
+            raise ConfigError(f"sensor.kind must be 'camera' or 'row', got {self.kind!r}")
+        if not 0.0 < self.planning_scale <= 1.0:
+            raise ConfigError(f"sensor.planning_scale must be in (0, 1], got {self.planning_scale!r}")
+
+    def build(self) -> PinholeCamera | RowSensor:
+        """The sensor used for mapping."""
+        if self.kind == "row":
+            return RowSensor(self.num_rays, self.hfov_deg, self.min_range, self.max_range, self.noise_coeff)
+        return PinholeCamera.from_fov(self.width, self.height, self.hfov_deg, self.vfov_deg,
+                                      min_range=self.min_range, max_range=self.max_range,
+                                      noise_coeff=self.noise_coeff)
+
+
+@dataclass
+class RobotConfig:
+    """The robot body (a sphere in 3D, a disc in 2D)."""
+
+    radius: float = 0.2  #: m
+    safety_margin: float = 0.1  #: added to the radius for the positive truncation (Sec. VI), m
+    sensor_height: float = 0.5  #: height of the sensor above the floor when a start is derived, m
+
+    def __post_init__(self) -> None:
+        for name in ("radius", "sensor_height"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"robot.{name} must be > 0, got {getattr(self, name)!r}")
+        if not self.safety_margin >= 0:
+            raise ConfigError(f"robot.safety_margin must be >= 0, got {self.safety_margin!r}")
+
+
+@dataclass
+class MapConfig:
+    """The Gaussian TSDF (Sec. III)."""
+
+    voxel_size: float = 0.05  #: m
+    trunc_pos: float | None = None  #: default: robot.radius + robot.safety_margin (Sec. VI)
+    trunc_neg: float | None = None  #: default: two voxels (Sec. VI)
+    taper_eps: float | None = None  #: epsilon of the variance multiplier (Sec. III-C); default one voxel
+    block_resolution: int = 8
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.voxel_size, (int, float)) and math.isfinite(self.voxel_size)
+                and self.voxel_size > 0):
+            raise ConfigError(f"map.voxel_size must be a number > 0, got {self.voxel_size!r}")
+
+
+@dataclass
+class Config:
+    """A whole run's configuration."""
+
+    seed: int = 0
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    map: MapConfig = field(default_factory=MapConfig)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _convert(cls: type, data: dict, where: str):
+    """Build dataclass ``cls`` from ``data``, checking keys and value types."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where or 'config'} must be a table, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ConfigError(f"unknown key(s) in {where or 'config'}: {', '.join(unknown)} "
+                          f"(valid: {', '.join(sorted(names))})")
+    kwargs = {}
+    for key, value in data.items():
+        name = f"{where}.{key}" if where else key
+        kwargs[key] = _coerce(hints[key], value, name)
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f"{where or 'config'}: {exc}") from exc
+
+
+def _coerce(hint, value, name: str):
+    if dataclasses.is_dataclass(hint):
+        return _convert(hint, value, name)
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        if value is None and type(None) in args:
+            return None
+        hint = next(a for a in args if a is not type(None))
+        origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (list, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{name} must be a list, got {value!r}")
+        inner = args[0] if args else float
+        return type(value)(_coerce(inner, v, f"{name}[{i}]") for i, v in enumerate(value)) \
+            if origin is list else tuple(_coerce(inner, v, f"{name}[{i}]") for i, v in enumerate(value))
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{name} must be a number, got {value!r}")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{name} must be an integer, got {value!r}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name} must be true or false, got {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name} must be a string, got {value!r}")
+        return value
+    return value
+
+
+def config_from_dict(data: dict, base: Config | None = None) -> Config:
+    """A :class:`Config` from nested dicts (TOML tables), over ``base``'s values."""
+    merged = _merge(dataclasses.asdict(base or Config()), data)
+    return _convert(Config, merged, "")
+
+
+def _merge(base: dict, override: dict) -> dict:
+    out = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def load_config(path: str | Path, base: Config | None = None) -> Config:
+    """Read a TOML configuration file (unknown keys are errors)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {path} does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from exc
+    try:
+        return config_from_dict(data, base)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from exc
+
+
+def build_tsdf(config: Config, slice_height: float | None = None):
+    """The :class:`~volexplore.tsdf.GaussianTSDF` that ``config`` describes."""
+    from .tsdf import GaussianTSDF
+
+    m, r = config.map, config.robot
+    trunc_pos = r.radius + r.safety_margin if m.trunc_pos is None else m.trunc_pos
+    try:
+        return GaussianTSDF(m.voxel_size, trunc_pos=trunc_pos, trunc_neg=m.trunc_neg, taper_eps=m.taper_eps,
+                            block_resolution=m.block_resolution, slice_height=slice_height)
+    except ValueError as exc:
+        raise ConfigError(f"map: {exc}") from exc

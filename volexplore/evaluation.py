@@ -1,0 +1,105 @@
+"""Reconstruction quality against the ground-truth scene.
+
+Ground truth is used here for *evaluation only*; nothing in the mapping or
+planning pipeline reads it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+
+from .scene import Scene
+from .sensors import PinholeCamera, RowSensor, Sensor
+
+
+@dataclass(frozen=True)
+class SurfaceQuality:
+    """Accuracy and completeness of a reconstructed surface."""
+
+    accuracy_m: float  # mean distance from the reconstruction to the ground truth
+    completeness: float  # fraction of the observed ground truth within `threshold_m`
+    threshold_m: float
+    num_observed: int  # ground-truth samples that the views saw
+
+    def as_dict(self) -> dict:
+        return {"accuracy_m": self.accuracy_m, "completeness": self.completeness,
+                "threshold_m": self.threshold_m, "num_observed": self.num_observed}
+
+
+def mesh_samples(mesh: o3d.geometry.TriangleMesh, n: int, seed: int = 0) -> np.ndarray:
+    """``n`` area-uniform samples on a triangle mesh (seeded)."""
+    vertices = np.asarray(mesh.vertices)
+    triangles = np.asarray(mesh.triangles)
+    if len(triangles) == 0:
+        return np.zeros((0, 3))
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    rng = np.random.default_rng(seed)
+    tri = rng.choice(len(triangles), size=n, p=area / area.sum())
+    r1, r2 = rng.random(n), rng.random(n)
+    s = np.sqrt(r1)
+    return (1 - s)[:, None] * a[tri] + (s * (1 - r2))[:, None] * b[tri] + (s * r2)[:, None] * c[tri]
+
+
+def distance_to_mesh(mesh: o3d.geometry.TriangleMesh, points: np.ndarray) -> np.ndarray:
+    """Unsigned distance from ``points`` to ``mesh`` (inf for an empty mesh)."""
+    if len(mesh.triangles) == 0:
+        return np.full(len(points), np.inf)
+    rc = o3d.t.geometry.RaycastingScene()
+    rc.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
+    query = o3d.core.Tensor(np.ascontiguousarray(points, dtype=np.float32))
+    return rc.compute_distance(query).numpy().astype(np.float64)
+
+
+def visible_mask(points: np.ndarray, sensor: Sensor, T_world_sensor: np.ndarray,
+                 true_depth: np.ndarray, tol: float) -> np.ndarray:
+    """Which world ``points`` lie on the surface that a noise-free reading ``true_depth``
+    from ``T_world_sensor`` saw (nearest ray, z-depth within ``tol``)."""
+    R, t = T_world_sensor[:3, :3], T_world_sensor[:3, 3]
+    pc = (points - t) @ R
+    z = pc[:, 2]
+    ok = z > 1e-6
+    zs = np.where(ok, z, 1.0)
+    if isinstance(sensor, PinholeCamera):
+        u = np.rint(sensor.fx * pc[:, 0] / zs + sensor.cx).astype(np.int64)
+        v = np.rint(sensor.fy * pc[:, 1] / zs + sensor.cy).astype(np.int64)
+        ok &= (u >= 0) & (u < sensor.width) & (v >= 0) & (v < sensor.height)
+        d = np.full(len(points), np.nan)
+        d[ok] = true_depth[v[ok], u[ok]]
+    elif isinstance(sensor, RowSensor):
+        ang = sensor.angles
+        j = np.rint((np.arctan2(pc[:, 0], zs) - ang[0]) / (ang[1] - ang[0])).astype(np.int64)
+        ok &= (j >= 0) & (j < sensor.num_rays) & (np.abs(pc[:, 1]) <= tol)
+        d = np.full(len(points), np.nan)
+        d[ok] = true_depth[j[ok]]
+    else:  # pragma: no cover - guarded by the sensor types
+        raise TypeError(type(sensor))
+    with np.errstate(invalid="ignore"):
+        return ok & (np.abs(d - z) <= tol)
+
+
+def observed_surface(scene: Scene, sensor: Sensor, poses: np.ndarray, *, num_samples: int = 1_000_000,
+                     tol: float = 0.05, seed: int = 0) -> np.ndarray:
+    """Ground-truth surface samples that at least one of the views at ``poses`` saw."""
+    samples = scene.sample_surface(num_samples, seed=seed)
+    seen = np.zeros(len(samples), dtype=bool)
+    depths = scene.render_depth_batch(sensor, np.asarray(poses))
+    for T, depth in zip(poses, depths):
+        seen |= visible_mask(samples, sensor, T, depth, tol)
+    return samples[seen]
+
+
+def surface_quality(reconstruction: o3d.geometry.TriangleMesh, scene: Scene, observed: np.ndarray,
+                    threshold: float, *, num_samples: int = 100_000, seed: int = 0) -> SurfaceQuality:
+    """Accuracy (mean distance from the reconstruction to the ground truth) and completeness
+    (fraction of the ``observed`` ground truth within ``threshold`` of the reconstruction)."""
+    recon = mesh_samples(reconstruction, num_samples, seed)
+    accuracy = float(np.mean(scene.distance(recon))) if len(recon) else float("nan")
+    if len(observed):
+        complete = float(np.mean(distance_to_mesh(reconstruction, observed) <= threshold))
+    else:
+        complete = float("nan")
+    return SurfaceQuality(accuracy, complete, threshold, int(len(observed)))
