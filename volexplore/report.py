@@ -500,7 +500,7 @@ def _snapshots(rec: Recording, out: Path) -> None:
     aspect = w / max(h, 1)
     panel_w = 3.6
     fig, axes = plt.subplots(rows, 2 * per_row, figsize=(2 * per_row * panel_w + 0.5,
-                                                         rows * (panel_w / aspect + 0.9)),
+                                                         rows * (0.72 * panel_w / aspect + 1.1)),
                              squeeze=False, constrained_layout=True)
     mean_cmap = ListedColormap(MEAN_LUT / 255.0)
     var_cmap = ListedColormap(VARIANCE_LUT / 255.0)

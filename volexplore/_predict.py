@@ -1,0 +1,456 @@
+"""Numba kernels of the planner's hot paths: measurement prediction from the map
+(Sec. III-B, eq. 12-14, frontiers of Sec. V), the path information of eq. (22)
+over a tree with branch-and-bound, and collision checks.
+
+The map is read through a :class:`~volexplore.tsdf.MapView`: a dense table from
+block coordinates to buffer slots, and the flat voxel buffers.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ._kernels import PINHOLE, SEEN_FREE, TSDF, UNKNOWN, _project
+
+NO_RETURN = 0
+SURFACE = 1
+FRONTIER = 2
+
+_OFFSET = 1 << 20  # voxel indices are packed into one int64 key, 21 bits per axis
+
+
+@njit(cache=True, inline="always")
+def voxel_key(ix, iy, iz):
+    return ((ix + _OFFSET) << 42) | ((iy + _OFFSET) << 21) | (iz + _OFFSET)
+
+
+@njit(cache=True, inline="always")
+def lookup(key_origin, table, res, ix, iy, iz):
+    """Flat buffer index of voxel (ix, iy, iz), or -1 where its block does not exist."""
+    bx = ix // res
+    by = iy // res
+    bz = iz // res
+    tx = bx - key_origin[0]
+    ty = by - key_origin[1]
+    tz = bz - key_origin[2]
+    if tx < 0 or ty < 0 or tz < 0 or tx >= table.shape[0] or ty >= table.shape[1] or tz >= table.shape[2]:
+        return -1
+    buf = table[tx, ty, tz]
+    if buf < 0:
+        return -1
+    return buf * res * res * res + ((iz - bz * res) * res + (iy - by * res)) * res + (ix - bx * res)
+
+
+@njit(cache=True, inline="always")
+def _in_bounds(lo, hi, x, y, z):
+    return lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2]
+
+
+@njit(cache=True)
+def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, res, vs, mean, precision,
+                 state, lo, hi, max_t, trunc_neg, layer_z):
+    """March one ray through the map (3D DDA).  Returns (depth, kind): the expected
+    surface of eq. (12)-(13) (precision-weighted Laplace estimate over the run of
+    TSDF voxels around the first zero crossing of the mean), a frontier (the first
+    unseen voxel, a surface with mean 0: Sec. V), or no return."""
+    ix = int(round(ox / vs))
+    iy = int(round(oy / vs))
+    iz = int(round(oz / vs)) if layer_z != layer_z else int(round(layer_z / vs))
+    sx = 1 if dx > 0 else -1
+    sy = 1 if dy > 0 else -1
+    sz = 1 if dz > 0 else -1
+    inf = np.inf
+    tdx = vs / abs(dx) if dx != 0 else inf
+    tdy = vs / abs(dy) if dy != 0 else inf
+    tdz = vs / abs(dz) if dz != 0 else inf
+    tmx = ((ix + 0.5 * sx) * vs - ox) / dx if dx != 0 else inf
+    tmy = ((iy + 0.5 * sy) * vs - oy) / dy if dy != 0 else inf
+    tmz = ((iz + 0.5 * sz) * vs - oz) / dz if dz != 0 else inf
+    if layer_z == layer_z:
+        tmz = inf  # the 2D slice: rays stay in their layer
+    sum_w = 0.0
+    sum_wr = 0.0
+    crossed = False
+    seen_any = False
+    z_cross = 0.0
+    t = 0.0
+    while t <= max_t:
+        px = ix * vs
+        py = iy * vs
+        pz = iz * vs
+        if not _in_bounds(lo, hi, px, py, pz):
+            break
+        zi = axz * (px - ox) + ayz * (py - oy) + azz * (pz - oz)  # e3^T R^T (x_i - p)
+        idx = lookup(key_origin, table, res, ix, iy, iz)
+        st = UNKNOWN if idx < 0 else state[idx]
+        if st == TSDF:
+            if crossed and zi > z_cross + trunc_neg:
+                return sum_wr / sum_w, SURFACE
+            w = np.float64(precision[idx])
+            mu = np.float64(mean[idx])
+            sum_w += w
+            sum_wr += w * (mu + zi)  # eq. (13)
+            if mu <= 0.0 and not crossed:
+                crossed = True
+                z_cross = zi
+        else:
+            if crossed:
+                return sum_wr / sum_w, SURFACE
+            sum_w = 0.0
+            sum_wr = 0.0
+            if st == UNKNOWN:
+                if seen_any:
+                    return zi, FRONTIER
+                # Unseen space around the sensor itself (e.g. closer than the minimum
+                # range): not a frontier, it is not next to seen space along this ray.
+            else:
+                seen_any = True
+        # Step to the next voxel along the ray.
+        if tmx <= tmy and tmx <= tmz:
+            t = tmx
+            tmx += tdx
+            ix += sx
+        elif tmy <= tmz:
+            t = tmy
+            tmy += tdy
+            iy += sy
+        else:
+            t = tmz
+            tmz += tdz
+            iz += sz
+    if crossed:
+        return sum_wr / sum_w, SURFACE
+    return np.nan, NO_RETURN
+
+
+@njit(cache=True, inline="always")
+def _hash_insert(keys, stamps, stamp, key):
+    """Insert ``key`` into a per-view open-addressing set; False if already present."""
+    mask = keys.shape[0] - 1
+    h = (key * 0x9E3779B97F4A7C15) >> 17
+    slot = h & mask
+    while True:
+        if stamps[slot] != stamp:
+            stamps[slot] = stamp
+            keys[slot] = key
+            return True
+        if keys[slot] == key:
+            return False
+        slot = (slot + 1) & mask
+
+
+@njit(cache=True, parallel=True)
+def predict_views(kind, params, rays, poses, key_origin, table, res, vs, mean, precision, state,
+                  lo, hi, min_range, max_range, trunc_pos, trunc_neg, taper_eps, noise_coeff,
+                  depth_jump, prior_var_unknown, layer_z, max_meas):
+    """Predicted measurements of every view (Sec. III-B).
+
+    ``rays`` (R, 3) are the planning sensor's homogeneous rays, ``poses`` (P, 4, 4)
+    world-from-sensor.  For each view: the predicted depth of each ray (eq. 12-13),
+    then, for every voxel within the truncation band of a predicted return, the
+    projective association with the predicted depths (eq. 6-7) and its predicted
+    measurement precision ``1 / (w zeta^2)`` (eq. 14, taper of Sec. III-C).  Voxels
+    seen free carry no SDF value and gain nothing; unseen voxels get the
+    pseudo-prior variance ``prior_var_unknown`` (Sec. V).
+
+    Returns ``depth (P, R)``, ``ret_kind (P, R)``, and per view ``count`` entries of
+    ``keys (P, max_meas)``, ``prior (P, max_meas)`` (variance), ``meas (P, max_meas)``
+    (precision), and ``gain (P,)``: the view's information on its own (eq. 21).
+    """
+    n_views = poses.shape[0]
+    n_rays = rays.shape[0]
+    depth = np.full((n_views, n_rays), np.nan)
+    ret_kind = np.zeros((n_views, n_rays), dtype=np.uint8)
+    keys_out = np.zeros((n_views, max_meas), dtype=np.int64)
+    prior_out = np.zeros((n_views, max_meas), dtype=np.float64)
+    meas_out = np.zeros((n_views, max_meas), dtype=np.float64)
+    count = np.zeros(n_views, dtype=np.int64)
+    gain = np.zeros(n_views, dtype=np.float64)
+    cap = 1
+    while cap < 4 * max_meas:
+        cap *= 2
+    half_voxel = 0.5 * vs
+    if kind == PINHOLE:
+        img_w = int(params[4])
+        img_h = int(params[5])
+    else:
+        img_w = n_rays
+        img_h = 1
+    for v in prange(n_views):
+        R = poses[v, :3, :3]
+        ox, oy, oz = poses[v, 0, 3], poses[v, 1, 3], poses[v, 2, 3]
+        axz, ayz, azz = R[0, 2], R[1, 2], R[2, 2]
+        for j in range(n_rays):
+            dx = R[0, 0] * rays[j, 0] + R[0, 1] * rays[j, 1] + R[0, 2] * rays[j, 2]
+            dy = R[1, 0] * rays[j, 0] + R[1, 1] * rays[j, 1] + R[1, 2] * rays[j, 2]
+            dz = R[2, 0] * rays[j, 0] + R[2, 1] * rays[j, 1] + R[2, 2] * rays[j, 2]
+            d, k = _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, res, vs,
+                                mean, precision, state, lo, hi, max_range, trunc_neg, layer_z)
+            if k != NO_RETURN and min_range <= d <= max_range:
+                depth[v, j] = d
+                ret_kind[v, j] = k
+        img = depth[v].reshape(img_h, img_w)
+        set_keys = np.empty(cap, dtype=np.int64)
+        set_stamps = np.zeros(cap, dtype=np.int32)
+        n = 0
+        g = 0.0
+        # World-to-sensor transform of this view.
+        for j in range(n_rays):
+            d = depth[v, j]
+            if d != d:
+                continue
+            # Walk the band (d - trunc_pos, d + trunc_neg] along ray j.
+            dx = R[0, 0] * rays[j, 0] + R[0, 1] * rays[j, 1] + R[0, 2] * rays[j, 2]
+            dy = R[1, 0] * rays[j, 0] + R[1, 1] * rays[j, 1] + R[1, 2] * rays[j, 2]
+            dz = R[2, 0] * rays[j, 0] + R[2, 1] * rays[j, 1] + R[2, 2] * rays[j, 2]
+            t0 = max(d - trunc_pos, 0.0)
+            t1 = d + trunc_neg
+            step = 0.5 * vs / math.sqrt(dx * dx + dy * dy + dz * dz)
+            t = t0
+            while t <= t1:
+                px = ox + t * dx
+                py = oy + t * dy
+                pz = oz + t * dz
+                t += step
+                ix = int(round(px / vs))
+                iy = int(round(py / vs))
+                iz = int(round(pz / vs)) if layer_z != layer_z else int(round(layer_z / vs))
+                if n >= max_meas:
+                    break
+                key = voxel_key(ix, iy, iz)
+                if not _hash_insert(set_keys, set_stamps, 1, key):
+                    continue
+                cx = ix * vs
+                cy = iy * vs
+                cz = iz * vs
+                if not _in_bounds(lo, hi, cx, cy, cz):
+                    continue
+                idx = lookup(key_origin, table, res, ix, iy, iz)
+                st = UNKNOWN if idx < 0 else state[idx]
+                if st == SEEN_FREE:
+                    continue
+                # Projective association with the predicted depths (eq. 6-7).
+                qx = cx - ox
+                qy = cy - oy
+                qz = cz - oz
+                xc = R[0, 0] * qx + R[1, 0] * qy + R[2, 0] * qz
+                yc = R[0, 1] * qx + R[1, 1] * qy + R[2, 1] * qz
+                zc = R[0, 2] * qx + R[1, 2] * qy + R[2, 2] * qz
+                u, vv, ok = _project(kind, params, xc, yc, zc, half_voxel if layer_z != layer_z else np.inf)
+                if not ok:
+                    continue
+                c0 = min(int(u), img_w - 2)
+                r0 = min(int(vv), img_h - 2) if kind == PINHOLE else 0
+                fu = u - c0
+                fv = vv - r0 if kind == PINHOLE else 0.0
+                if kind != PINHOLE:
+                    ta = math.tan(params[0] + c0 * params[1])
+                    tb = math.tan(params[0] + (c0 + 1) * params[1])
+                    fu = min(max((xc / zc - ta) / (tb - ta), 0.0), 1.0)
+                n_nb = 4 if kind == PINHOLE else 2
+                wsum = 0.0
+                zsum = 0.0
+                dmin = np.inf
+                dmax = -np.inf
+                best_w = -1.0
+                best_d = 0.0
+                for kk in range(n_nb):
+                    dc = kk & 1
+                    dr = kk >> 1
+                    dk = img[r0 + dr, c0 + dc]
+                    wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
+                    if dk == dk and wk > 0.0:
+                        wsum += wk
+                        zsum += wk * dk
+                        dmin = min(dmin, dk)
+                        dmax = max(dmax, dk)
+                        if wk > best_w:
+                            best_w = wk
+                            best_d = dk
+                if wsum <= 0.0:
+                    continue
+                if dmax - dmin > depth_jump:
+                    zhat = best_d
+                    zeta2 = (noise_coeff * best_d * best_d) ** 2
+                else:
+                    zhat = zsum / wsum
+                    zeta2 = 0.0
+                    for kk in range(n_nb):
+                        dc = kk & 1
+                        dr = kk >> 1
+                        dk = img[r0 + dr, c0 + dc]
+                        wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
+                        if dk == dk and wk > 0.0:
+                            a = wk / wsum
+                            lam = noise_coeff * dk * dk
+                            zeta2 += a * a * lam * lam  # zeta^2(mu~_j1, mu~_j2) of eq. (14)
+                hk = zhat - zc
+                if hk > trunc_pos or hk <= -trunc_neg:
+                    continue
+                if hk < -taper_eps:
+                    zeta2 *= (trunc_neg - taper_eps) / (hk + trunc_neg)
+                prior = prior_var_unknown if st == UNKNOWN else 1.0 / np.float64(precision[idx])
+                p = 1.0 / zeta2
+                keys_out[v, n] = key
+                prior_out[v, n] = prior
+                meas_out[v, n] = p
+                g += 0.5 * math.log1p(prior * p)  # eq. (21) for one step
+                n += 1
+        count[v] = n
+        gain[v] = g
+    return depth, ret_kind, keys_out, prior_out, meas_out, count, gain
+
+
+@njit(cache=True)
+def tree_values(parent, first_child, next_sibling, level, offsets, keys, prior, meas, gain,
+                max_level, branch_and_bound):
+    """Path information V of eq. (22) for every node of a tree of views, by depth-first
+    search with the variance recursion along each path.
+
+    Node 0 is the root (the current pose, no view).  Node ``n``'s predicted
+    measurements are ``keys/prior/meas[offsets[n]:offsets[n+1]]``.  For a voxel
+    with prior variance ``s`` and accumulated predicted precision ``P`` along the
+    path so far, a new measurement of precision ``p`` adds
+    ``1/2 log((sigma^2 + zeta^2) / zeta^2) = 1/2 log1p(s p / (1 + s P))`` (eq. 21,
+    with sigma^2 = s / (1 + s P) from eq. 14).
+
+    With ``branch_and_bound``, a subtree is skipped when even the sum of the best
+    standalone gains of the levels below cannot beat the best value found so far
+    (an admissible bound: information is submodular along a path).
+
+    Returns (values (N,) with NaN for unvisited nodes, best node, visited count).
+    """
+    n_nodes = parent.shape[0]
+    values = np.full(n_nodes, np.nan)
+    # Best standalone gain per level, summed over the levels below each level.
+    level_best = np.zeros(max_level + 2)
+    for n in range(1, n_nodes):
+        if gain[n] > level_best[level[n]]:
+            level_best[level[n]] = gain[n]
+    remaining = np.zeros(max_level + 2)
+    for l in range(max_level - 1, -1, -1):
+        remaining[l] = remaining[l + 1] + level_best[l + 1]
+    total = offsets[n_nodes]
+    cap = 1
+    while cap < 2 * total + 2:
+        cap *= 2
+    hkeys = np.empty(cap, dtype=np.int64)
+    hused = np.zeros(cap, dtype=np.bool_)
+    hval = np.zeros(cap, dtype=np.float64)
+    undo_slot = np.empty(total + 1, dtype=np.int64)
+    undo_val = np.empty(total + 1, dtype=np.float64)
+    undo_top = 0
+    mask = cap - 1
+    best = -np.inf
+    best_node = -1
+    visited = 0
+    values[0] = 0.0
+    # Iterative DFS: stack of (node, phase); phase 0 = enter, 1 = exit.
+    stack_node = np.empty(2 * n_nodes + 2, dtype=np.int64)
+    stack_phase = np.empty(2 * n_nodes + 2, dtype=np.int64)
+    undo_mark = np.zeros(n_nodes, dtype=np.int64)
+    sp = 0
+    c = first_child[0]
+    # Push root's children in reverse so that they are visited in creation order.
+    tmp = []
+    while c >= 0:
+        tmp.append(c)
+        c = next_sibling[c]
+    for i in range(len(tmp) - 1, -1, -1):
+        stack_node[sp] = tmp[i]
+        stack_phase[sp] = 0
+        sp += 1
+    while sp > 0:
+        sp -= 1
+        n = stack_node[sp]
+        if stack_phase[sp] == 1:
+            # Exit: restore the accumulators exactly.
+            while undo_top > undo_mark[n]:
+                undo_top -= 1
+                hval[undo_slot[undo_top]] = undo_val[undo_top]
+            continue
+        visited += 1
+        undo_mark[n] = undo_top
+        v = values[parent[n]]
+        for e in range(offsets[n], offsets[n + 1]):
+            key = keys[e]
+            slot = ((key * 0x9E3779B97F4A7C15) >> 17) & mask
+            while hused[slot] and hkeys[slot] != key:
+                slot = (slot + 1) & mask
+            if not hused[slot]:
+                hused[slot] = True
+                hkeys[slot] = key
+                hval[slot] = 0.0
+            acc = hval[slot]
+            s = prior[e]
+            v += 0.5 * math.log1p(s * meas[e] / (1.0 + s * acc))
+            undo_slot[undo_top] = slot
+            undo_val[undo_top] = acc
+            undo_top += 1
+            hval[slot] = acc + meas[e]
+        values[n] = v
+        if v > best:
+            best = v
+            best_node = n
+        stack_node[sp] = n
+        stack_phase[sp] = 1
+        sp += 1
+        if branch_and_bound and v + remaining[level[n]] <= best:
+            continue  # no descendant can beat the best path found so far
+        c = first_child[n]
+        tmp = []
+        while c >= 0:
+            tmp.append(c)
+            c = next_sibling[c]
+        for i in range(len(tmp) - 1, -1, -1):
+            stack_node[sp] = tmp[i]
+            stack_phase[sp] = 0
+            sp += 1
+    return values, best_node, visited
+
+
+@njit(cache=True, parallel=True)
+def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z):
+    """For each point, whether every voxel within ``radius`` is known free (seen free,
+    or TSDF with a positive mean) and inside the bounds: unknown space is not free."""
+    n = points.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    r = int(math.ceil(radius / vs))
+    r2 = radius * radius
+    for q in prange(n):
+        px, py, pz = points[q, 0], points[q, 1], points[q, 2]
+        if layer_z == layer_z:
+            pz = layer_z
+        if not _in_bounds(lo, hi, px, py, pz):
+            continue
+        cx = int(round(px / vs))
+        cy = int(round(py / vs))
+        cz = int(round(pz / vs))
+        ok = True
+        rz = 0 if layer_z == layer_z else r
+        for dz in range(-rz, rz + 1):
+            if not ok:
+                break
+            for dy in range(-r, r + 1):
+                if not ok:
+                    break
+                for dx in range(-r, r + 1):
+                    ix, iy, iz = cx + dx, cy + dy, cz + dz
+                    ex = ix * vs - px
+                    ey = iy * vs - py
+                    ez = iz * vs - pz
+                    if ex * ex + ey * ey + ez * ez > r2:
+                        continue
+                    idx = lookup(key_origin, table, res, ix, iy, iz)
+                    if idx < 0:
+                        ok = False
+                        break
+                    st = state[idx]
+                    if st == UNKNOWN or (st == TSDF and mean[idx] <= 0.0):
+                        ok = False
+                        break
+        out[q] = ok
+    return out

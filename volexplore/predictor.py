@@ -1,0 +1,135 @@
+"""Predicting measurements from the map alone (Sec. III-B and the frontiers of Sec. V).
+
+For a hypothetical sensor pose the predictor never looks at the ground-truth
+scene: each ray's depth is the expected surface of the current map (eq. 12-13),
+a frontier (the first unseen voxel next to seen space, a surface with the
+pseudo-prior N(0, sigma_0^2)), or no return.  From the predicted depths it
+derives, with the same association and truncation rules as the real
+integration, the predicted measurement precision ``1 / zeta^2`` of every voxel
+the view would touch (eq. 14).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _predict as P
+from .errors import InputError
+from .sensors import PinholeCamera, RowSensor, Sensor
+from .tsdf import GaussianTSDF, MapView, _sensor_params
+
+
+@dataclass
+class PredictedViews:
+    """Predicted measurements of a batch of views, in compressed-row form.
+
+    View ``v``'s measurements are ``keys/prior_var/meas_precision[offsets[v]:offsets[v+1]]``:
+    a packed voxel index, the voxel's variance before the view (the map's, or the
+    pseudo-prior for unseen voxels), and the precision ``1 / (w zeta^2)`` of its
+    predicted measurement (eq. 14, with the taper of Sec. III-C)."""
+
+    depth: np.ndarray  # (V, rays) predicted z-depth, NaN = no return
+    kind: np.ndarray  # (V, rays) uint8: 0 no return, 1 surface, 2 frontier
+    offsets: np.ndarray  # (V + 1,)
+    keys: np.ndarray
+    prior_var: np.ndarray
+    meas_precision: np.ndarray
+    gain: np.ndarray  # (V,) information of each view on its own (eq. 21, 22 with T = 1)
+
+    @property
+    def num_measurements(self) -> int:
+        return int(self.offsets[-1])
+
+
+class MeasurementPredictor:
+    """Predicts the measurements of hypothetical views from a :class:`GaussianTSDF`.
+
+    Args:
+        tsdf: the map (only read).
+        sensor: the sensor used for prediction (often a reduced-resolution copy of
+            the mapping sensor).
+        sigma0: pseudo-prior standard deviation of unseen voxels (Sec. V), metres.
+        bounds: exploration bounds ``(lo (3,), hi (3,))``: voxels outside are
+            never frontiers and rays stop there.
+    """
+
+    def __init__(self, tsdf: GaussianTSDF, sensor: Sensor, sigma0: float,
+                 bounds: tuple[np.ndarray, np.ndarray], chunk: int = 32) -> None:
+        if not (math.isfinite(sigma0) and sigma0 > 0):
+            raise InputError(f"sigma0 must be a finite number > 0, got {sigma0!r}")
+        self.tsdf = tsdf
+        self.sensor = sensor
+        self.sigma0 = float(sigma0)
+        self.lo = np.asarray(bounds[0], dtype=np.float64)
+        self.hi = np.asarray(bounds[1], dtype=np.float64)
+        self.chunk = chunk
+        self.kind, self.params = _sensor_params(sensor)
+        self.rays = np.ascontiguousarray(sensor.ray_directions().reshape(-1, 3), dtype=np.float64)
+        band = tsdf.trunc_pos + tsdf.trunc_neg
+        # Measurements per ray are bounded by the band walk's samples (half-voxel steps).
+        self.max_per_ray = int(math.ceil(band / (0.5 * tsdf.voxel_size) * 1.0)) + 2
+        self._view: MapView | None = None
+
+    def refresh(self) -> None:
+        """Take a new snapshot of the map (call after every integration)."""
+        self._view = self.tsdf.view()
+
+    def predict(self, poses: np.ndarray) -> PredictedViews:
+        """Predicted measurements of views from ``poses`` (V, 4, 4) world-from-sensor."""
+        if self._view is None:
+            self.refresh()
+        view = self._view
+        poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+        t = self.tsdf
+        layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
+        max_meas = self.rays.shape[0] * self.max_per_ray
+        parts = []
+        for start in range(0, len(poses), self.chunk):
+            parts.append(P.predict_views(
+                self.kind, self.params, self.rays, poses[start:start + self.chunk], view.key_origin, view.table,
+                view.block_resolution, view.voxel_size, view.mean, view.precision, view.state,
+                self.lo, self.hi, self.sensor.min_range, self.sensor.max_range, t.trunc_pos, t.trunc_neg,
+                t.taper_eps, float(self.sensor.noise_coeff), t.depth_jump, self.sigma0 ** 2, layer_z, max_meas))
+        if not parts:
+            empty = np.zeros(0)
+            return PredictedViews(np.zeros((0, len(self.rays))), np.zeros((0, len(self.rays)), np.uint8),
+                                  np.zeros(1, np.int64), empty.astype(np.int64), empty, empty, empty)
+        depth = np.concatenate([p[0] for p in parts])
+        kind = np.concatenate([p[1] for p in parts])
+        counts = np.concatenate([p[5] for p in parts])
+        gain = np.concatenate([p[6] for p in parts])
+        offsets = np.zeros(len(counts) + 1, dtype=np.int64)
+        np.cumsum(counts, out=offsets[1:])
+        keys, prior, meas = [], [], []
+        for p in parts:
+            for v in range(len(p[5])):
+                c = p[5][v]
+                keys.append(p[2][v, :c])
+                prior.append(p[3][v, :c])
+                meas.append(p[4][v, :c])
+        return PredictedViews(depth, kind, offsets, np.concatenate(keys), np.concatenate(prior),
+                              np.concatenate(meas), gain)
+
+    def known_free(self, points: np.ndarray, radius: float) -> np.ndarray:
+        """Whether the map knows the ball of ``radius`` around each point (N, 3) to be free."""
+        if self._view is None:
+            self.refresh()
+        v = self._view
+        t = self.tsdf
+        layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
+        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        return P.ball_known_free(pts, float(radius), v.key_origin, v.table, v.block_resolution, v.voxel_size,
+                                 v.mean, v.state, self.lo, self.hi, layer_z)
+
+
+def planning_sensor(sensor: Sensor, scale: float) -> Sensor:
+    """A reduced-resolution copy of ``sensor`` for prediction."""
+    if isinstance(sensor, PinholeCamera):
+        return sensor.scaled(scale)
+    if isinstance(sensor, RowSensor):
+        return RowSensor(max(2, int(round(sensor.num_rays * scale))), sensor.hfov_deg, sensor.min_range,
+                         sensor.max_range, sensor.noise_coeff)
+    raise InputError(f"unknown sensor type {type(sensor).__name__}")
