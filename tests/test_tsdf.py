@@ -263,3 +263,19 @@ def test_bad_inputs_raise_clear_errors(tmp_path):
         vx.GaussianTSDF.load(garbage)
     with pytest.raises(InputError, match="points"):
         tsdf.query(np.zeros((3, 2)))
+
+
+def test_rep117_far_rays_clear_free_space_and_close_rays_say_nothing():
+    cam = small_camera()
+    tsdf = vx.GaussianTSDF(VOXEL)
+    depth = wall(cam, 2.0)
+    depth[:, : cam.width // 3] = np.inf  # left third: nothing within max_range (6 m)
+    depth[:, cam.width // 3: 2 * cam.width // 3] = -np.inf  # middle: too close
+    tsdf.integrate(depth, cam, np.eye(4))
+    # Left: free up to the maximum range, nothing beyond; middle: unknown; right: wall.
+    left = np.array([[-0.6, 0.0, 1.5], [-2.0, 0.0, 5.0], [-2.2, 0.0, 6.5]])
+    middle = np.array([[0.0, 0.0, 1.0]])
+    right = np.array([[0.5, 0.0, 1.0], [0.5, 0.0, 2.0]])
+    _, _, state = tsdf.query(np.vstack([left, middle, right]))
+    assert list(state) == [VoxelState.SEEN_FREE, VoxelState.SEEN_FREE, VoxelState.UNKNOWN,
+                           VoxelState.UNKNOWN, VoxelState.SEEN_FREE, VoxelState.TSDF]

@@ -50,9 +50,10 @@ def _project(kind, params, xc, yc, zc, half_voxel):
 
 
 @njit(cache=True)
-def depth_tiles(depth2d):
+def depth_tiles(depth2d, free_range):
     """Per-tile min and max of the valid depths of a (H, W) image, and whether every
-    pixel of the tile is valid.  Tiles without a valid pixel get min=inf, max=-inf."""
+    pixel of the tile is valid.  Tiles without a valid pixel get min=inf, max=-inf.
+    ``+inf`` pixels (REP 117: nothing within range) count as returns at ``free_range``."""
     h, w = depth2d.shape
     th = (h + TILE - 1) // TILE
     tw = (w + TILE - 1) // TILE
@@ -63,7 +64,9 @@ def depth_tiles(depth2d):
         for c in range(w):
             d = depth2d[r, c]
             ti, tj = r // TILE, c // TILE
-            if d == d:
+            if d == np.inf:
+                d = free_range
+            if d == d and d != -np.inf:
                 if d < tmin[ti, tj]:
                     tmin[ti, tj] = d
                 if d > tmax[ti, tj]:
@@ -174,7 +177,7 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
 def integrate_blocks(kind, params, rot, trans, depth2d, keys, all_free, flat_base,
                      mean, precision, state, block_res, voxel_size,
                      trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
-                     layer_lo, layer_hi):
+                     layer_lo, layer_hi, free_range):
     """Projective association (eq. 6-7) and the Kalman update (eq. 10-11) of every
     voxel of the given blocks.  ``flat_base[b]`` is ``buf_index * block_res^3``.
 
@@ -183,109 +186,125 @@ def integrate_blocks(kind, params, rot, trans, depth2d, keys, all_free, flat_bas
     TSDF update with the measurement variance ``w * zeta^2`` (weight taper of
     Sec. III-C); ``h <= -trunc_neg``: occluded, untouched.
     """
+    for b in prange(keys.shape[0]):
+        _integrate_block(b, kind, params, rot, trans, depth2d, keys, all_free, flat_base, mean, precision,
+                         state, block_res, voxel_size, trunc_pos, trunc_neg, taper_eps, noise_coeff,
+                         depth_jump, layer_lo, layer_hi, free_range)
+
+
+@njit(cache=True)
+def _integrate_block(b, kind, params, rot, trans, depth2d, keys, all_free, flat_base, mean, precision,
+                     state, block_res, voxel_size, trunc_pos, trunc_neg, taper_eps, noise_coeff,
+                     depth_jump, layer_lo, layer_hi, free_range):
+    """One block of :func:`integrate_blocks` (a plain function: numba's parfor
+    transformation mis-handles this loop body when inlined into ``prange``)."""
     h_img, w_img = depth2d.shape
     r3 = block_res * block_res * block_res
     half_voxel = 0.5 * voxel_size
-    for b in prange(keys.shape[0]):
-        base = flat_base[b]
-        if all_free[b]:
-            for i in range(base, base + r3):
-                if state[i] == UNKNOWN:
-                    state[i] = SEEN_FREE
+    base = flat_base[b]
+    if all_free[b]:
+        for i in range(base, base + r3):
+            if state[i] == UNKNOWN:
+                state[i] = SEEN_FREE
+        return
+    ox = keys[b, 0] * block_res
+    oy = keys[b, 1] * block_res
+    oz = keys[b, 2] * block_res
+    for lz in range(block_res):
+        pz = (oz + lz) * voxel_size
+        if pz < layer_lo or pz > layer_hi:
             continue
-        ox = keys[b, 0] * block_res
-        oy = keys[b, 1] * block_res
-        oz = keys[b, 2] * block_res
-        for lz in range(block_res):
-            pz = (oz + lz) * voxel_size
-            if pz < layer_lo or pz > layer_hi:
-                continue
-            for ly in range(block_res):
-                py = (oy + ly) * voxel_size
-                for lx in range(block_res):
-                    px = (ox + lx) * voxel_size
-                    xc = rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz + trans[0]
-                    yc = rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz + trans[1]
-                    zc = rot[2, 0] * px + rot[2, 1] * py + rot[2, 2] * pz + trans[2]
-                    u, v, ok = _project(kind, params, xc, yc, zc, half_voxel)
-                    if not ok:
-                        continue
-                    # Nearest rays (eq. 6): the 2 (row) or 4 (camera) rays around (u, v).
-                    if kind == PINHOLE:
-                        c0 = min(int(u), w_img - 2)
-                        r0 = min(int(v), h_img - 2)
-                        fu = u - c0
-                        fv = v - r0
-                        n_nb = 4
-                    else:
-                        c0 = min(int(u), w_img - 2)
-                        r0 = 0
-                        # Interpolate linearly in the homogeneous image plane (tan of the angle).
-                        t0 = math.tan(params[0] + c0 * params[1])
-                        t1 = math.tan(params[0] + (c0 + 1) * params[1])
-                        fu = (xc / zc - t0) / (t1 - t0)
-                        fu = min(max(fu, 0.0), 1.0)
-                        fv = 0.0
-                        n_nb = 2
-                    wsum = 0.0
-                    zsum = 0.0
-                    dmin = np.inf
-                    dmax = -np.inf
-                    best_w = -1.0
-                    best_d = 0.0
+        for ly in range(block_res):
+            py = (oy + ly) * voxel_size
+            for lx in range(block_res):
+                px = (ox + lx) * voxel_size
+                xc = rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz + trans[0]
+                yc = rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz + trans[1]
+                zc = rot[2, 0] * px + rot[2, 1] * py + rot[2, 2] * pz + trans[2]
+                u, v, ok = _project(kind, params, xc, yc, zc, half_voxel)
+                if not ok:
+                    continue
+                # Nearest rays (eq. 6): the 2 (row) or 4 (camera) rays around (u, v).
+                if kind == PINHOLE:
+                    c0 = min(int(u), w_img - 2)
+                    r0 = min(int(v), h_img - 2)
+                    fu = u - c0
+                    fv = v - r0
+                    n_nb = 4
+                else:
+                    c0 = min(int(u), w_img - 2)
+                    r0 = 0
+                    # Interpolate linearly in the homogeneous image plane (tan of the angle).
+                    t0 = math.tan(params[0] + c0 * params[1])
+                    t1 = math.tan(params[0] + (c0 + 1) * params[1])
+                    fu = (xc / zc - t0) / (t1 - t0)
+                    fu = min(max(fu, 0.0), 1.0)
+                    fv = 0.0
+                    n_nb = 2
+                wsum = 0.0
+                zsum = 0.0
+                dmin = np.inf
+                dmax = -np.inf
+                best_w = -1.0
+                best_d = 0.0
+                far = False
+                for k in range(n_nb):
+                    dc = k & 1
+                    dr = k >> 1
+                    d = depth2d[r0 + dr, c0 + dc]
+                    wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
+                    if d == np.inf:
+                        far = far or wk > 0.0
+                    elif d == d and d != -np.inf and wk > 0.0:
+                        wsum += wk
+                        zsum += wk * d
+                        dmin = min(dmin, d)
+                        dmax = max(dmax, d)
+                        if wk > best_w:
+                            best_w = wk
+                            best_d = d
+                idx = base + (lz * block_res + ly) * block_res + lx
+                if wsum <= 0.0:
+                    if far and zc <= free_range and state[idx] == UNKNOWN:
+                        state[idx] = SEEN_FREE  # in front of a ray that saw nothing within range
+                    continue
+                if dmax - dmin > depth_jump:
+                    # Depth discontinuity: interpolating across it would invent a
+                    # surface in mid-air; associate with the nearest ray instead.
+                    zhat = best_d
+                    zeta2 = (noise_coeff * best_d * best_d) ** 2
+                else:
+                    zhat = zsum / wsum
+                    # zeta^2 = sum_k alpha_k^2 lambda(z_k^2)^2 (eq. 7), alphas summing to 1.
+                    zeta2 = 0.0
                     for k in range(n_nb):
                         dc = k & 1
                         dr = k >> 1
                         d = depth2d[r0 + dr, c0 + dc]
                         wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
-                        if d == d and wk > 0.0:
-                            wsum += wk
-                            zsum += wk * d
-                            dmin = min(dmin, d)
-                            dmax = max(dmax, d)
-                            if wk > best_w:
-                                best_w = wk
-                                best_d = d
-                    if wsum <= 0.0:
-                        continue
-                    idx = base + (lz * block_res + ly) * block_res + lx
-                    if dmax - dmin > depth_jump:
-                        # Depth discontinuity: interpolating across it would invent a
-                        # surface in mid-air; associate with the nearest ray instead.
-                        zhat = best_d
-                        zeta2 = (noise_coeff * best_d * best_d) ** 2
-                    else:
-                        zhat = zsum / wsum
-                        # zeta^2 = sum_k alpha_k^2 lambda(z_k^2)^2 (eq. 7), alphas summing to 1.
-                        zeta2 = 0.0
-                        for k in range(n_nb):
-                            dc = k & 1
-                            dr = k >> 1
-                            d = depth2d[r0 + dr, c0 + dc]
-                            wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
-                            if d == d and wk > 0.0:
-                                a = wk / wsum
-                                lam = noise_coeff * d * d
-                                zeta2 += a * a * lam * lam
-                    hk = zhat - zc
-                    if hk > trunc_pos:
-                        if state[idx] == UNKNOWN:
-                            state[idx] = SEEN_FREE
-                        continue
-                    if hk <= -trunc_neg:
-                        continue
-                    # Weight taper (Sec. III-C): variance multiplier w behind the surface.
-                    if hk < -taper_eps:
-                        zeta2 *= (trunc_neg - taper_eps) / (hk + trunc_neg)
-                    meas_prec = 1.0 / zeta2
-                    if state[idx] != TSDF:
-                        # First observation initialises the voxel with the measurement.
-                        mean[idx] = hk
-                        precision[idx] = meas_prec
-                        state[idx] = TSDF
-                    else:
-                        # Kalman update (eq. 10), in the information form of eq. (11).
-                        old_prec = np.float64(precision[idx])
-                        new_prec = old_prec + meas_prec
-                        mean[idx] = mean[idx] + (hk - mean[idx]) * (meas_prec / new_prec)
-                        precision[idx] = new_prec
+                        if d == d and d != np.inf and d != -np.inf and wk > 0.0:
+                            a = wk / wsum
+                            lam = noise_coeff * d * d
+                            zeta2 += a * a * lam * lam
+                hk = zhat - zc
+                if hk > trunc_pos:
+                    if state[idx] == UNKNOWN:
+                        state[idx] = SEEN_FREE
+                    continue
+                if hk <= -trunc_neg:
+                    continue
+                # Weight taper (Sec. III-C): variance multiplier w behind the surface.
+                if hk < -taper_eps:
+                    zeta2 *= (trunc_neg - taper_eps) / (hk + trunc_neg)
+                meas_prec = 1.0 / zeta2
+                if state[idx] != TSDF:
+                    # First observation initialises the voxel with the measurement.
+                    mean[idx] = hk
+                    precision[idx] = meas_prec
+                    state[idx] = TSDF
+                else:
+                    # Kalman update (eq. 10), in the information form of eq. (11).
+                    old_prec = np.float64(precision[idx])
+                    new_prec = old_prec + meas_prec
+                    mean[idx] = mean[idx] + (hk - mean[idx]) * (meas_prec / new_prec)
+                    precision[idx] = new_prec

@@ -180,128 +180,142 @@ def predict_views(kind, params, rays, poses, key_origin, table, res, vs, mean, p
         img_w = n_rays
         img_h = 1
     for v in prange(n_views):
-        R = poses[v, :3, :3]
-        ox, oy, oz = poses[v, 0, 3], poses[v, 1, 3], poses[v, 2, 3]
-        axz, ayz, azz = R[0, 2], R[1, 2], R[2, 2]
-        for j in range(n_rays):
-            dx = R[0, 0] * rays[j, 0] + R[0, 1] * rays[j, 1] + R[0, 2] * rays[j, 2]
-            dy = R[1, 0] * rays[j, 0] + R[1, 1] * rays[j, 1] + R[1, 2] * rays[j, 2]
-            dz = R[2, 0] * rays[j, 0] + R[2, 1] * rays[j, 1] + R[2, 2] * rays[j, 2]
-            d, k = _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, res, vs,
-                                mean, precision, state, lo, hi, max_range, trunc_neg, layer_z)
-            if k != NO_RETURN and min_range <= d <= max_range:
-                depth[v, j] = d
-                ret_kind[v, j] = k
-        img = depth[v].reshape(img_h, img_w)
-        set_keys = np.empty(cap, dtype=np.int64)
-        set_stamps = np.zeros(cap, dtype=np.int32)
-        n = 0
-        g = 0.0
-        # World-to-sensor transform of this view.
-        for j in range(n_rays):
-            d = depth[v, j]
-            if d != d:
+        count[v], gain[v] = _predict_one(
+            v, kind, params, rays, poses, key_origin, table, res, vs, mean, precision, state, lo, hi,
+            min_range, max_range, trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
+            prior_var_unknown, layer_z, max_meas, cap, img_w, img_h, depth, ret_kind, keys_out, prior_out,
+            meas_out)
+    return depth, ret_kind, keys_out, prior_out, meas_out, count, gain
+
+
+@njit(cache=True)
+def _predict_one(v, kind, params, rays, poses, key_origin, table, res, vs, mean, precision, state, lo, hi,
+                 min_range, max_range, trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
+                 prior_var_unknown, layer_z, max_meas, cap, img_w, img_h, depth, ret_kind, keys_out,
+                 prior_out, meas_out):
+    """View ``v`` of :func:`predict_views`; returns its measurement count and gain."""
+    n_rays = rays.shape[0]
+    half_voxel = 0.5 * vs
+    R = poses[v, :3, :3]
+    ox, oy, oz = poses[v, 0, 3], poses[v, 1, 3], poses[v, 2, 3]
+    axz, ayz, azz = R[0, 2], R[1, 2], R[2, 2]
+    for j in range(n_rays):
+        dx = R[0, 0] * rays[j, 0] + R[0, 1] * rays[j, 1] + R[0, 2] * rays[j, 2]
+        dy = R[1, 0] * rays[j, 0] + R[1, 1] * rays[j, 1] + R[1, 2] * rays[j, 2]
+        dz = R[2, 0] * rays[j, 0] + R[2, 1] * rays[j, 1] + R[2, 2] * rays[j, 2]
+        d, k = _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, res, vs,
+                            mean, precision, state, lo, hi, max_range, trunc_neg, layer_z)
+        if k != NO_RETURN and min_range <= d <= max_range:
+            depth[v, j] = d
+            ret_kind[v, j] = k
+    img = depth[v].reshape(img_h, img_w)
+    set_keys = np.empty(cap, dtype=np.int64)
+    set_stamps = np.zeros(cap, dtype=np.int32)
+    n = 0
+    g = 0.0
+    # World-to-sensor transform of this view.
+    for j in range(n_rays):
+        d = depth[v, j]
+        if d != d:
+            continue
+        # Walk the band (d - trunc_pos, d + trunc_neg] along ray j.
+        dx = R[0, 0] * rays[j, 0] + R[0, 1] * rays[j, 1] + R[0, 2] * rays[j, 2]
+        dy = R[1, 0] * rays[j, 0] + R[1, 1] * rays[j, 1] + R[1, 2] * rays[j, 2]
+        dz = R[2, 0] * rays[j, 0] + R[2, 1] * rays[j, 1] + R[2, 2] * rays[j, 2]
+        t0 = max(d - trunc_pos, 0.0)
+        t1 = d + trunc_neg
+        step = 0.5 * vs / math.sqrt(dx * dx + dy * dy + dz * dz)
+        t = t0
+        while t <= t1:
+            px = ox + t * dx
+            py = oy + t * dy
+            pz = oz + t * dz
+            t += step
+            ix = int(round(px / vs))
+            iy = int(round(py / vs))
+            iz = int(round(pz / vs)) if layer_z != layer_z else int(round(layer_z / vs))
+            if n >= max_meas:
+                break
+            key = voxel_key(ix, iy, iz)
+            if not _hash_insert(set_keys, set_stamps, 1, key):
                 continue
-            # Walk the band (d - trunc_pos, d + trunc_neg] along ray j.
-            dx = R[0, 0] * rays[j, 0] + R[0, 1] * rays[j, 1] + R[0, 2] * rays[j, 2]
-            dy = R[1, 0] * rays[j, 0] + R[1, 1] * rays[j, 1] + R[1, 2] * rays[j, 2]
-            dz = R[2, 0] * rays[j, 0] + R[2, 1] * rays[j, 1] + R[2, 2] * rays[j, 2]
-            t0 = max(d - trunc_pos, 0.0)
-            t1 = d + trunc_neg
-            step = 0.5 * vs / math.sqrt(dx * dx + dy * dy + dz * dz)
-            t = t0
-            while t <= t1:
-                px = ox + t * dx
-                py = oy + t * dy
-                pz = oz + t * dz
-                t += step
-                ix = int(round(px / vs))
-                iy = int(round(py / vs))
-                iz = int(round(pz / vs)) if layer_z != layer_z else int(round(layer_z / vs))
-                if n >= max_meas:
-                    break
-                key = voxel_key(ix, iy, iz)
-                if not _hash_insert(set_keys, set_stamps, 1, key):
-                    continue
-                cx = ix * vs
-                cy = iy * vs
-                cz = iz * vs
-                if not _in_bounds(lo, hi, cx, cy, cz):
-                    continue
-                idx = lookup(key_origin, table, res, ix, iy, iz)
-                st = UNKNOWN if idx < 0 else state[idx]
-                if st == SEEN_FREE:
-                    continue
-                # Projective association with the predicted depths (eq. 6-7).
-                qx = cx - ox
-                qy = cy - oy
-                qz = cz - oz
-                xc = R[0, 0] * qx + R[1, 0] * qy + R[2, 0] * qz
-                yc = R[0, 1] * qx + R[1, 1] * qy + R[2, 1] * qz
-                zc = R[0, 2] * qx + R[1, 2] * qy + R[2, 2] * qz
-                u, vv, ok = _project(kind, params, xc, yc, zc, half_voxel if layer_z != layer_z else np.inf)
-                if not ok:
-                    continue
-                c0 = min(int(u), img_w - 2)
-                r0 = min(int(vv), img_h - 2) if kind == PINHOLE else 0
-                fu = u - c0
-                fv = vv - r0 if kind == PINHOLE else 0.0
-                if kind != PINHOLE:
-                    ta = math.tan(params[0] + c0 * params[1])
-                    tb = math.tan(params[0] + (c0 + 1) * params[1])
-                    fu = min(max((xc / zc - ta) / (tb - ta), 0.0), 1.0)
-                n_nb = 4 if kind == PINHOLE else 2
-                wsum = 0.0
-                zsum = 0.0
-                dmin = np.inf
-                dmax = -np.inf
-                best_w = -1.0
-                best_d = 0.0
+            cx = ix * vs
+            cy = iy * vs
+            cz = iz * vs
+            if not _in_bounds(lo, hi, cx, cy, cz):
+                continue
+            idx = lookup(key_origin, table, res, ix, iy, iz)
+            st = UNKNOWN if idx < 0 else state[idx]
+            if st == SEEN_FREE:
+                continue
+            # Projective association with the predicted depths (eq. 6-7).
+            qx = cx - ox
+            qy = cy - oy
+            qz = cz - oz
+            xc = R[0, 0] * qx + R[1, 0] * qy + R[2, 0] * qz
+            yc = R[0, 1] * qx + R[1, 1] * qy + R[2, 1] * qz
+            zc = R[0, 2] * qx + R[1, 2] * qy + R[2, 2] * qz
+            u, vv, ok = _project(kind, params, xc, yc, zc, half_voxel if layer_z != layer_z else np.inf)
+            if not ok:
+                continue
+            c0 = min(int(u), img_w - 2)
+            r0 = min(int(vv), img_h - 2) if kind == PINHOLE else 0
+            fu = u - c0
+            fv = vv - r0 if kind == PINHOLE else 0.0
+            if kind != PINHOLE:
+                ta = math.tan(params[0] + c0 * params[1])
+                tb = math.tan(params[0] + (c0 + 1) * params[1])
+                fu = min(max((xc / zc - ta) / (tb - ta), 0.0), 1.0)
+            n_nb = 4 if kind == PINHOLE else 2
+            wsum = 0.0
+            zsum = 0.0
+            dmin = np.inf
+            dmax = -np.inf
+            best_w = -1.0
+            best_d = 0.0
+            for kk in range(n_nb):
+                dc = kk & 1
+                dr = kk >> 1
+                dk = img[r0 + dr, c0 + dc]
+                wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
+                if dk == dk and wk > 0.0:
+                    wsum += wk
+                    zsum += wk * dk
+                    dmin = min(dmin, dk)
+                    dmax = max(dmax, dk)
+                    if wk > best_w:
+                        best_w = wk
+                        best_d = dk
+            if wsum <= 0.0:
+                continue
+            if dmax - dmin > depth_jump:
+                zhat = best_d
+                zeta2 = (noise_coeff * best_d * best_d) ** 2
+            else:
+                zhat = zsum / wsum
+                zeta2 = 0.0
                 for kk in range(n_nb):
                     dc = kk & 1
                     dr = kk >> 1
                     dk = img[r0 + dr, c0 + dc]
                     wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
                     if dk == dk and wk > 0.0:
-                        wsum += wk
-                        zsum += wk * dk
-                        dmin = min(dmin, dk)
-                        dmax = max(dmax, dk)
-                        if wk > best_w:
-                            best_w = wk
-                            best_d = dk
-                if wsum <= 0.0:
-                    continue
-                if dmax - dmin > depth_jump:
-                    zhat = best_d
-                    zeta2 = (noise_coeff * best_d * best_d) ** 2
-                else:
-                    zhat = zsum / wsum
-                    zeta2 = 0.0
-                    for kk in range(n_nb):
-                        dc = kk & 1
-                        dr = kk >> 1
-                        dk = img[r0 + dr, c0 + dc]
-                        wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
-                        if dk == dk and wk > 0.0:
-                            a = wk / wsum
-                            lam = noise_coeff * dk * dk
-                            zeta2 += a * a * lam * lam  # zeta^2(mu~_j1, mu~_j2) of eq. (14)
-                hk = zhat - zc
-                if hk > trunc_pos or hk <= -trunc_neg:
-                    continue
-                if hk < -taper_eps:
-                    zeta2 *= (trunc_neg - taper_eps) / (hk + trunc_neg)
-                prior = prior_var_unknown if st == UNKNOWN else 1.0 / np.float64(precision[idx])
-                p = 1.0 / zeta2
-                keys_out[v, n] = key
-                prior_out[v, n] = prior
-                meas_out[v, n] = p
-                g += 0.5 * math.log1p(prior * p)  # eq. (21) for one step
-                n += 1
-        count[v] = n
-        gain[v] = g
-    return depth, ret_kind, keys_out, prior_out, meas_out, count, gain
+                        a = wk / wsum
+                        lam = noise_coeff * dk * dk
+                        zeta2 += a * a * lam * lam  # zeta^2(mu~_j1, mu~_j2) of eq. (14)
+            hk = zhat - zc
+            if hk > trunc_pos or hk <= -trunc_neg:
+                continue
+            if hk < -taper_eps:
+                zeta2 *= (trunc_neg - taper_eps) / (hk + trunc_neg)
+            prior = prior_var_unknown if st == UNKNOWN else 1.0 / np.float64(precision[idx])
+            p = 1.0 / zeta2
+            keys_out[v, n] = key
+            prior_out[v, n] = prior
+            meas_out[v, n] = p
+            g += 0.5 * math.log1p(prior * p)  # eq. (21) for one step
+            n += 1
+    return n, g
 
 
 @njit(cache=True)
@@ -421,36 +435,41 @@ def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo,
     r = int(math.ceil(radius / vs))
     r2 = radius * radius
     for q in prange(n):
-        px, py, pz = points[q, 0], points[q, 1], points[q, 2]
-        if layer_z == layer_z:
-            pz = layer_z
-        if not _in_bounds(lo, hi, px, py, pz):
-            continue
-        cx = int(round(px / vs))
-        cy = int(round(py / vs))
-        cz = int(round(pz / vs))
-        ok = True
-        rz = 0 if layer_z == layer_z else r
-        for dz in range(-rz, rz + 1):
+        out[q] = _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, r2)
+    return out
+
+
+@njit(cache=True)
+def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, r2):
+    px, py, pz = points[q, 0], points[q, 1], points[q, 2]
+    if layer_z == layer_z:
+        pz = layer_z
+    if not _in_bounds(lo, hi, px, py, pz):
+        return False
+    cx = int(round(px / vs))
+    cy = int(round(py / vs))
+    cz = int(round(pz / vs))
+    ok = True
+    rz = 0 if layer_z == layer_z else r
+    for dz in range(-rz, rz + 1):
+        if not ok:
+            break
+        for dy in range(-r, r + 1):
             if not ok:
                 break
-            for dy in range(-r, r + 1):
-                if not ok:
+            for dx in range(-r, r + 1):
+                ix, iy, iz = cx + dx, cy + dy, cz + dz
+                ex = ix * vs - px
+                ey = iy * vs - py
+                ez = iz * vs - pz
+                if ex * ex + ey * ey + ez * ez > r2:
+                    continue
+                idx = lookup(key_origin, table, res, ix, iy, iz)
+                if idx < 0:
+                    ok = False
                     break
-                for dx in range(-r, r + 1):
-                    ix, iy, iz = cx + dx, cy + dy, cz + dz
-                    ex = ix * vs - px
-                    ey = iy * vs - py
-                    ez = iz * vs - pz
-                    if ex * ex + ey * ey + ez * ez > r2:
-                        continue
-                    idx = lookup(key_origin, table, res, ix, iy, iz)
-                    if idx < 0:
-                        ok = False
-                        break
-                    st = state[idx]
-                    if st == UNKNOWN or (st == TSDF and mean[idx] <= 0.0):
-                        ok = False
-                        break
-        out[q] = ok
-    return out
+                st = state[idx]
+                if st == UNKNOWN or (st == TSDF and mean[idx] <= 0.0):
+                    ok = False
+                    break
+    return ok

@@ -13,46 +13,22 @@ import numpy as np
 from .errors import VolexploreError
 
 
-def _write_json(path: Path, data: dict) -> None:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(data, indent=2) + "\n")
-    except OSError as exc:
-        raise VolexploreError(f"cannot write {path}: {exc.strerror or exc}") from exc
-
-
-def _check_writable(path: Path | None, what: str) -> None:
-    """Fail before a long run, not after it, when an output cannot be written."""
-    if path is None:
-        return
-    parent = path.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise VolexploreError(f"cannot create the folder of {what} {path}: {exc.strerror or exc}") from exc
-    probe = parent / f".volexplore-write-test-{path.name}"
-    try:
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise VolexploreError(f"{what} {path} is not writable: {exc.strerror or exc}") from exc
-
-
 def cmd_map(args: argparse.Namespace) -> int:
     """Map a scene along a scripted trajectory and report reconstruction accuracy."""
     import open3d as o3d
 
     from .config import Config, build_tsdf, load_config
     from .mapping import map_views, scripted_views
+    from .runner import check_writable, write_json
     from .scene import Scene
 
     config = load_config(args.config) if args.config else Config()
     if args.seed is not None:
         config.seed = args.seed
     for path, what in ((args.save_mesh, "mesh file"), (args.save_map, "map file"), (args.summary, "summary file")):
-        _check_writable(path, what)
+        check_writable(path, what)
     scene = Scene.load(args.scene)
-    camera = config.sensor.build()
+    camera = config.sensor.build(two_d=False)
     if not hasattr(camera, "fx"):
         raise VolexploreError("volexplore map needs sensor.kind = 'camera'")
     tsdf = build_tsdf(config)
@@ -75,8 +51,84 @@ def cmd_map(args: argparse.Namespace) -> int:
     if args.save_map:
         print(f"  map written to {tsdf.save(args.save_map)}")
     if args.summary:
-        _write_json(args.summary, summary)
+        write_json(args.summary, summary)
         print(f"  summary written to {args.summary}")
+    return 0
+
+
+def _parse_start(text: str | None) -> list[float] | None:
+    if text is None:
+        return None
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise VolexploreError(f"--start must be X,Y[,Z[,YAW]] (numbers), got {text!r}") from None
+    if not 2 <= len(vals) <= 4:
+        raise VolexploreError(f"--start must be X,Y[,Z[,YAW]], got {text!r}")
+    return vals
+
+
+def _scene_config(scene_name: str, path: Path | None):
+    """The run configuration: a builtin scene's own defaults (scenes/NAME/explore.toml),
+    then the user's TOML file on top."""
+    from .config import Config, load_config
+    from .scene import BUILTIN_SCENES, SCENES_DIR
+
+    config = Config()
+    own = SCENES_DIR / scene_name / "explore.toml"
+    if scene_name in BUILTIN_SCENES and own.is_file():
+        config = load_config(own)
+    if path is not None:
+        config = load_config(path, base=config)
+    return config
+
+
+def cmd_explore(args: argparse.Namespace) -> int:
+    """Explore a scene autonomously and record the run."""
+    from .runner import run_exploration
+    from .scene import Scene
+
+    config = _scene_config(args.scene, args.config)
+    if args.seed is not None:
+        config.seed = args.seed
+    if args.steps is not None:
+        if args.steps < 1:
+            raise VolexploreError(f"--steps must be >= 1, got {args.steps}")
+        config.explore.max_steps = args.steps
+    scene = Scene.load(args.scene)
+    record = args.record or Path(f"{Path(args.scene).stem}-seed{config.seed}.rrd")
+    summary = run_exploration(scene, config, scene_label=args.scene, start=_parse_start(args.start),
+                              record=record, summary=args.summary, save_map=args.save_map,
+                              save_mesh=args.save_mesh, progress=not args.quiet)
+    print(f"{args.scene}: {summary['steps']} steps, {summary['sim_time_s']:.0f} s simulated, "
+          f"{summary['path_length_m']:.1f} m, coverage {summary['coverage'] * 100:.1f}%, "
+          f"median plan {1000 * float(np.median(summary['plan_time_s'] or [0])):.1f} ms; "
+          f"stopped: {summary['stop_reason']}")
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """The paper's three 2D experiments (Sec. VI)."""
+    from .reproduce import reproduce
+
+    reproduce(args.out, paper=args.paper, steps=args.steps, progress=not args.quiet)
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from .report import write_report
+
+    out = args.out or args.recording.with_suffix("")
+    files = write_report(args.recording, out)
+    for name, path in files.items():
+        print(f"{name}: {path}")
+    return 0
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from .report import view
+
+    view(args.recording)
     return 0
 
 
@@ -93,6 +145,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-map", type=Path, default=None, help="write the map (.npz, GaussianTSDF.load reads it)")
     p.add_argument("--summary", type=Path, default=None, help="write a JSON summary")
     p.set_defaults(func=cmd_map)
+
+    p = sub.add_parser("explore", help="explore a scene autonomously, recording the run to .rrd")
+    p.add_argument("scene", help="builtin name (office, intel, circles, hallway), mesh file (3D) or ROS map .yaml (2D)")
+    p.add_argument("--steps", type=int, default=None, help="planning step budget")
+    p.add_argument("--seed", type=int, default=None, help="seed of the sensor noise (default: the config's, 0)")
+    p.add_argument("--config", type=Path, default=None, help="TOML configuration (unknown keys are errors)")
+    p.add_argument("--start", default=None, help="start pose X,Y[,Z[,YAW]] (default: derived from the scene)")
+    p.add_argument("--record", type=Path, default=None, help="recording to write (default: SCENE-seedS.rrd)")
+    p.add_argument("--summary", type=Path, default=None, help="write a JSON summary")
+    p.add_argument("--save-map", type=Path, default=None, help="write the final map (.npz)")
+    p.add_argument("--save-mesh", type=Path, default=None, help="write the final mesh (.ply)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_explore)
+
+    p = sub.add_parser("reproduce", help="the paper's three 2D experiments (Sec. VI), with figures")
+    p.add_argument("--out", type=Path, default=Path("reproduction"), help="output folder (default ./reproduction)")
+    p.add_argument("--paper", action="store_true", help="the paper's literal settings (sigma0 = 0.001)")
+    p.add_argument("--steps", type=int, default=None, help="override the step budget of each run")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("report", help="figures and a summary from a recording (offline, no viewer)")
+    p.add_argument("recording", type=Path)
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: next to the recording)")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("view", help="open a recording in the Rerun viewer")
+    p.add_argument("recording", type=Path)
+    p.set_defaults(func=cmd_view)
     return parser
 
 

@@ -29,7 +29,7 @@ else:  # pragma: no cover
 class SensorConfig:
     """Depth sensor.  ``kind = "camera"`` (3D) or ``"row"`` (the paper's single depth row, 2D)."""
 
-    kind: str = "camera"
+    kind: str = "auto"  #: "auto": the row sensor for 2D scenes, the camera for 3D scenes
     width: int = 640  #: camera image width (pixels)
     height: int = 480  #: camera image height (pixels)
     hfov_deg: float = 58.0  #: horizontal field of view (Kinect: about 58 x 45 degrees)
@@ -41,14 +41,14 @@ class SensorConfig:
     planning_scale: float = 0.125  #: resolution factor of the camera used for prediction
 
     def __post_init__(self) -> None:
-        if self.kind not in ("camera", "row"):
-            raise ConfigError(f"sensor.kind must be 'camera' or 'row', got {self.kind!r}")
+        if self.kind not in ("auto", "camera", "row"):
+            raise ConfigError(f"sensor.kind must be 'auto', 'camera' or 'row', got {self.kind!r}")
         if not 0.0 < self.planning_scale <= 1.0:
             raise ConfigError(f"sensor.planning_scale must be in (0, 1], got {self.planning_scale!r}")
 
-    def build(self) -> PinholeCamera | RowSensor:
-        """The sensor used for mapping."""
-        if self.kind == "row":
+    def build(self, two_d: bool = False) -> PinholeCamera | RowSensor:
+        """The sensor used for mapping (``kind = "auto"`` picks by ``two_d``)."""
+        if self.kind == "row" or (self.kind == "auto" and two_d):
             return RowSensor(self.num_rays, self.hfov_deg, self.min_range, self.max_range, self.noise_coeff)
         return PinholeCamera.from_fov(self.width, self.height, self.hfov_deg, self.vfov_deg,
                                       min_range=self.min_range, max_range=self.max_range,
@@ -88,6 +88,65 @@ class MapConfig:
 
 
 @dataclass
+class MotionConfig:
+    """The motion primitives U (Sec. II): differential drive (v, omega) in 2D (Sec. VI),
+    an SE(3) set (forward, climb, descend, yaw, pitch) in 3D."""
+
+    duration: float = 1.0  #: seconds each primitive is held
+    speeds: list[float] = field(default_factory=lambda: [0.0, 0.5])  #: 2D linear speeds v, m/s
+    yaw_rates: list[float] = field(default_factory=lambda: [-0.8, 0.0, 0.8])  #: 2D angular rates omega, rad/s
+    speed: float = 0.4  #: 3D forward speed, m/s
+    climb_rate: float = 0.25  #: 3D vertical speed, m/s
+    yaw_rate: float = 0.8  #: 3D yaw rate, rad/s
+    pitch_rate: float = 0.35  #: 3D pitch rate, rad/s (looking up and down)
+
+    def __post_init__(self) -> None:
+        if not self.duration > 0:
+            raise ConfigError(f"motion.duration must be > 0, got {self.duration!r}")
+
+    def build(self, two_d: bool):
+        from .robot import differential_drive_primitives, se3_primitives
+
+        try:
+            if two_d:
+                return differential_drive_primitives(self.speeds, self.yaw_rates, self.duration)
+            return se3_primitives(self.speed, self.climb_rate, self.yaw_rate, self.pitch_rate, self.duration)
+        except ValueError as exc:
+            raise ConfigError(f"motion: {exc}") from exc
+
+
+@dataclass
+class ExploreConfig:
+    """The explorer loop and its stopping rules."""
+
+    max_steps: int = 600  #: planning steps budget
+    max_sim_time: float = 3600.0  #: simulated time budget, s
+    stop_info: float = 0.5  #: nats: a replan whose best path is worth less counts as uninformative
+    patience: int = 10  #: stop after this many uninformative replans in a row
+    start: list[float] | None = None  #: x, y[, z[, yaw]] of the start; default: derived from the scene
+    bounds_min: list[float] | None = None  #: exploration bounds (lower corner); default: the scene's box
+    bounds_max: list[float] | None = None  #: exploration bounds (upper corner)
+    map_log_every: int = 10  #: log the map images / mesh every this many steps
+
+    def __post_init__(self) -> None:
+        for name in ("max_steps", "patience", "map_log_every"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"explore.{name} must be >= 1, got {getattr(self, name)!r}")
+        if self.start is not None and not 2 <= len(self.start) <= 4:
+            raise ConfigError(f"explore.start must be [x, y], [x, y, z] or [x, y, z, yaw], got {self.start!r}")
+        for name in ("bounds_min", "bounds_max"):
+            value = getattr(self, name)
+            if value is not None and len(value) != 3:
+                raise ConfigError(f"explore.{name} must be [x, y, z], got {value!r}")
+
+
+def _planner_config():
+    from .planner import PlannerConfig
+
+    return PlannerConfig()
+
+
+@dataclass
 class Config:
     """A whole run's configuration."""
 
@@ -95,16 +154,25 @@ class Config:
     sensor: SensorConfig = field(default_factory=SensorConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
     map: MapConfig = field(default_factory=MapConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    planner: "PlannerConfig" = field(default_factory=_planner_config)
+    explore: ExploreConfig = field(default_factory=ExploreConfig)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+def _type_hints(cls: type) -> dict:
+    from .planner import PlannerConfig
+
+    return typing.get_type_hints(cls, localns={"PlannerConfig": PlannerConfig})
 
 
 def _convert(cls: type, data: dict, where: str):
     """Build dataclass ``cls`` from ``data``, checking keys and value types."""
     if not isinstance(data, dict):
         raise ConfigError(f"{where or 'config'} must be a table, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:

@@ -835,7 +835,7 @@ class Scene:
     # ----------------------------------------------------------------- sensing
 
     def render_depth_batch(self, sensor: Sensor, poses: np.ndarray,
-                           rng: Optional[np.random.Generator] = None) -> np.ndarray:
+                           rng: Optional[np.random.Generator] = None, *, rep117: bool = False) -> np.ndarray:
         """Depth readings ``(P, *sensor.shape)`` float32 from ``P`` world-from-sensor poses.
 
         Ray ``j`` of pose ``T = [[R, p], [0, 1]]`` starts at ``p`` with direction
@@ -845,6 +845,11 @@ class Scene:
         a numpy ``Generator`` ``rng``, valid readings get Gaussian noise of standard
         deviation ``sensor_noise(z)`` (eq. 4-5, 23), clipped at 0; ``rng=None`` is
         noise-free.  The range limits apply to the true (noise-free) depth.
+
+        With ``rep117=True`` out-of-range readings follow ROS REP 117 instead of
+        NaN: ``+inf`` where nothing lies within ``max_range`` (a miss, or a hit
+        beyond it) and ``-inf`` where the surface is closer than ``min_range``.
+        A map can then clear the free space along ``+inf`` rays.
         """
         T = check_pose_batch(poses, "poses")
         if T.ndim != 3:
@@ -862,7 +867,12 @@ class Scene:
         hits = self.raycasting_scene.cast_rays(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6)))
         depth = hits["t_hit"].numpy().astype(np.float32, copy=True)
         valid = np.isfinite(depth) & (depth >= sensor.min_range) & (depth <= sensor.max_range)
-        depth[~valid] = np.nan
+        if rep117:
+            too_close = depth < sensor.min_range
+            depth[~valid] = np.inf
+            depth[too_close] = -np.inf
+        else:
+            depth[~valid] = np.nan
         if rng is not None:
             z = depth[valid].astype(np.float64)
             noisy = z + rng.normal(0.0, 1.0, size=z.shape) * sensor_noise(z, sensor.noise_coeff)
@@ -870,11 +880,11 @@ class Scene:
         return depth.reshape(n_pose, *shape)
 
     def render_depth(self, sensor: Sensor, T_world_sensor: np.ndarray,
-                     rng: Optional[np.random.Generator] = None) -> np.ndarray:
+                     rng: Optional[np.random.Generator] = None, *, rep117: bool = False) -> np.ndarray:
         """Depth reading of ``sensor.shape`` (float32 z-depth, NaN = no return) from one
-        world-from-sensor pose; see :meth:`render_depth_batch`."""
+        world-from-sensor pose; see :meth:`render_depth_batch` (also for ``rep117``)."""
         T = check_pose(T_world_sensor, "T_world_sensor")
-        return self.render_depth_batch(sensor, T[None], rng)[0]
+        return self.render_depth_batch(sensor, T[None], rng, rep117=rep117)[0]
 
     # ----------------------------------------------------------------- ground truth (evaluation only)
 

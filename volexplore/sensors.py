@@ -185,8 +185,9 @@ Sensor = Union[PinholeCamera, RowSensor]
 def check_depth(depth: np.ndarray, sensor: Sensor, name: str = "depth") -> np.ndarray:
     """Validate a depth reading for ``sensor``: float32 or float64 of ``sensor.shape``.
 
-    Returns it as a C-contiguous float32 array.  NaN marks "no return"; other
-    non-finite or negative values are errors.
+    Returns it as a C-contiguous float32 array.  NaN marks "no return"; ``+inf``
+    and ``-inf`` follow ROS REP 117 ("nothing within max_range", "closer than
+    min_range").  Negative depths are errors.
     """
     if not isinstance(depth, np.ndarray):
         raise InputError(f"{name} must be a numpy array, got {type(depth).__name__}")
@@ -195,8 +196,6 @@ def check_depth(depth: np.ndarray, sensor: Sensor, name: str = "depth") -> np.nd
     if depth.shape != sensor.shape:
         raise InputError(f"{name} has shape {depth.shape}, but the sensor produces {sensor.shape}")
     finite = np.isfinite(depth)
-    if np.any(np.isinf(depth)):
-        raise InputError(f"{name} contains infinite values; use NaN for 'no return'")
     if np.any(depth[finite] < 0):
         raise InputError(f"{name} contains negative depths")
     return np.ascontiguousarray(depth, dtype=np.float32)

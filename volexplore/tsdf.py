@@ -259,14 +259,17 @@ class GaussianTSDF:
         """Fuse one depth reading taken from ``T_world_sensor`` (Sec. III-A).
 
         ``depth`` holds z-depths in metres of ``sensor.shape`` (NaN: no return).
+        Out-of-range readings may follow ROS REP 117: ``+inf`` ("nothing within
+        ``sensor.max_range``") marks the space in front of the ray, up to the
+        maximum range, as seen free; ``-inf`` ("closer than the minimum range")
+        and NaN say nothing.
         """
         kind, params = _sensor_params(sensor)
         depth = check_depth(depth, sensor)
         pose = check_pose(T_world_sensor, "T_world_sensor")
         if sensor.noise_coeff <= 0.0:
             raise InputError("sensor.noise_coeff must be > 0: the Gaussian TSDF needs a noise model (eq. 5)")
-        valid = np.isfinite(depth)
-        if not valid.any():
+        if not (np.isfinite(depth) | (depth == np.inf)).any():
             return
         depth2d = depth.reshape(1, -1) if kind == K.ROW else depth
         rot = np.ascontiguousarray(pose[:3, :3].T)
@@ -281,13 +284,15 @@ class GaussianTSDF:
             kind, params, rot, trans, depth2d, keys, all_free, buf * self.block_resolution ** 3,
             mean, precision, state, self.block_resolution, self.voxel_size,
             self.trunc_pos, self.trunc_neg, self.taper_eps, float(sensor.noise_coeff), self.depth_jump,
-            layer_lo, layer_hi,
+            layer_lo, layer_hi, float(sensor.max_range),
         )
 
     def _candidate_keys(self, kind, params, sensor, pose, rot, trans, depth2d) -> np.ndarray:
         """Keys of the blocks that the reading can touch: the frustum's bounding box,
         culled block by block against the depth image."""
-        z_far = float(np.nanmax(depth2d)) + self.trunc_neg + self.voxel_size
+        usable = depth2d[np.isfinite(depth2d)]
+        nearest_far = float(sensor.max_range) if np.any(depth2d == np.inf) else 0.0
+        z_far = max(float(usable.max()) if usable.size else 0.0, nearest_far) + self.trunc_neg + self.voxel_size
         if kind == K.PINHOLE:
             u = (np.array([0.0, sensor.width - 1.0]) - sensor.cx) / sensor.fx
             v = (np.array([0.0, sensor.height - 1.0]) - sensor.cy) / sensor.fy
@@ -301,7 +306,7 @@ class GaussianTSDF:
         lo = np.floor(np.floor(corners.min(axis=0) / self.voxel_size) / self.block_resolution).astype(np.int32)
         hi = np.floor(np.ceil(corners.max(axis=0) / self.voxel_size) / self.block_resolution).astype(np.int32)
         layer_lo, layer_hi = self.layer_bounds
-        tmin, tmax, tall = K.depth_tiles(depth2d)
+        tmin, tmax, tall = K.depth_tiles(depth2d, float(sensor.max_range))
         return K.candidate_blocks(
             kind, params, rot, trans, depth2d, tmin, tmax, tall, lo, hi, self.block_size,
             self.trunc_pos, self.trunc_neg, layer_lo, layer_hi, self.voxel_size,
@@ -363,6 +368,41 @@ class GaussianTSDF:
         with np.errstate(divide="ignore"):
             variance = np.where(st == VoxelState.TSDF, 1.0 / prec_buf[flat].astype(np.float64), np.nan)
         return idx * self.voxel_size, mean, variance, st
+
+    def slice_grid(self, lo: np.ndarray, hi: np.ndarray, z: float | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[float, float, float, float]]:
+        """Images of one voxel layer (the slice layer in 2D) over the xy box ``lo..hi``:
+        ``(mean, variance, state, extent)``, row ``i`` at ``y = ymin + i * voxel``
+        (so +y is the row index), ``extent = (xmin, xmax, ymin, ymax)`` of the cell edges."""
+        z = self.slice_height if z is None else z
+        if z is None:
+            raise InputError("slice_grid needs z for a 3D map")
+        vs = self.voxel_size
+        ix = np.arange(int(np.ceil(lo[0] / vs)), int(np.floor(hi[0] / vs)) + 1)
+        iy = np.arange(int(np.ceil(lo[1] / vs)), int(np.floor(hi[1] / vs)) + 1)
+        gx, gy = np.meshgrid(ix * vs, iy * vs)
+        pts = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, round(z / vs) * vs)], axis=1)
+        mean, var, state = self.query(pts)
+        shape = gx.shape
+        extent = (ix[0] * vs - vs / 2, ix[-1] * vs + vs / 2, iy[0] * vs - vs / 2, iy[-1] * vs + vs / 2)
+        return mean.reshape(shape), var.reshape(shape), state.reshape(shape), extent
+
+    def frontiers(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Centres (N, 3) of frontier voxels inside ``lo..hi``: unseen voxels face-adjacent to
+        seen-free ones (Sec. V).  In the 2D slice mode only in-layer neighbours count."""
+        centres, _, _, _ = self.voxels(VoxelState.SEEN_FREE)
+        if len(centres) == 0:
+            return np.zeros((0, 3))
+        idx = np.round(centres / self.voxel_size).astype(np.int64)
+        steps = [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0)]
+        if self.slice_height is None:
+            steps += [(0, 0, 1), (0, 0, -1)]
+        cand = np.unique((idx[:, None, :] + np.array(steps)[None]).reshape(-1, 3), axis=0)
+        pts = cand * self.voxel_size
+        inside = np.all((pts >= lo) & (pts <= hi), axis=1)
+        pts = pts[inside]
+        _, _, state = self.query(pts)
+        return pts[state == VoxelState.UNKNOWN]
 
     # --------------------------------------------------------------- statistics
     def _states_and_precisions(self) -> tuple[np.ndarray, np.ndarray]:

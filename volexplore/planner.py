@@ -1,0 +1,207 @@
+"""Receding-horizon tree search over motion primitives (Sec. V, Algorithm 1).
+
+From the current pose the planner grows a tree of motion primitives level by
+level.  A new node is admitted only if the map knows the robot's ball to be free
+along the whole primitive (unknown space is not free) and no node of the tree
+already sits in the same pose cell (the overlap pruning of Sec. V).  Every node's
+view is predicted from the map (:mod:`volexplore.predictor`); the value of a
+node is the information of the path from the root to it (eq. 22), computed by
+a depth-first search with branch-and-bound.  While the best value is at most
+``info_min`` the horizon grows by one level (Algorithm 1, lines 15-16).  The
+first primitive towards the best node is returned.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _predict as P
+from .errors import ConfigError
+from .predictor import MeasurementPredictor
+from .robot import MotionPrimitive
+from .se3 import propagate_batch, so3_log
+
+
+@dataclass
+class PlannerConfig:
+    """Tree search settings (Algorithm 1)."""
+
+    horizon: int = 3  #: T, the minimum planning horizon in primitives
+    max_horizon: int = 12  #: the horizon extension stops here
+    info_min: float = 1.0  #: INFOMIN, nats: extend the horizon while the best value is at most this
+    sigma0: float = 1.0  #: pseudo-prior standard deviation of unseen voxels (Sec. V), m; the paper: 0.001
+    branch_and_bound: bool = True  #: prune branches that cannot beat the best path (same result)
+    prune_distance: float = 0.2  #: overlap pruning: position cell of a node, m
+    prune_angle_deg: float = 30.0  #: overlap pruning: heading (and pitch) cell of a node, degrees
+    collision_samples: int = 4  #: poses checked along each primitive
+    max_tilt_deg: float = 45.0  #: 3D: largest angle between the body's z axis and the vertical
+    max_nodes: int = 20000  #: the tree stops growing beyond this many nodes
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.horizon <= self.max_horizon:
+            raise ConfigError(f"planner: need 1 <= horizon <= max_horizon, got {self.horizon}, {self.max_horizon}")
+        for name in ("sigma0", "prune_distance", "prune_angle_deg"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"planner.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.collision_samples < 1:
+            raise ConfigError(f"planner.collision_samples must be >= 1, got {self.collision_samples}")
+
+
+@dataclass
+class Plan:
+    """The result of one planning step."""
+
+    first_step: MotionPrimitive | None  #: the primitive to execute, None if none is admissible
+    best_value: float  #: information of the best path, nats (eq. 22)
+    best_path: np.ndarray  #: (K, 4, 4) body poses from the root to the best node
+    node_poses: np.ndarray  #: (N, 4, 4) body poses of all tree nodes (node 0 = root)
+    parent: np.ndarray  #: (N,) parent node, -1 for the root
+    values: np.ndarray  #: (N,) path information (NaN where branch-and-bound skipped the node)
+    horizon: int  #: the horizon finally used
+    num_measurements: int  #: predicted voxel measurements over all nodes
+    predict_time_s: float
+    plan_time_s: float
+    visited: int  #: nodes whose path value was evaluated
+
+    @property
+    def num_nodes(self) -> int:
+        return len(self.parent)
+
+    def tree_segments(self) -> np.ndarray:
+        """(N - 1, 2, 3) parent-to-child position segments, for logging."""
+        child = np.arange(1, self.num_nodes)
+        return np.stack([self.node_poses[self.parent[child], :3, 3], self.node_poses[child, :3, 3]], axis=1)
+
+
+class TreePlanner:
+    """Algorithm 1 with overlap pruning and branch-and-bound."""
+
+    def __init__(self, config: PlannerConfig, primitives: tuple[MotionPrimitive, ...],
+                 predictor: MeasurementPredictor, T_body_sensor: np.ndarray, robot_radius: float,
+                 planar: bool) -> None:
+        if not primitives:
+            raise ConfigError("the planner needs at least one motion primitive")
+        self.config = config
+        self.primitives = tuple(primitives)
+        self.predictor = predictor
+        self.T_body_sensor = np.asarray(T_body_sensor, dtype=np.float64)
+        self.robot_radius = float(robot_radius)
+        self.planar = planar
+        self._v = np.array([p.v for p in self.primitives], dtype=np.float64)
+        self._w = np.array([p.omega for p in self.primitives], dtype=np.float64)
+        self._dt = np.array([p.duration for p in self.primitives], dtype=np.float64)
+
+    # ------------------------------------------------------------------ tree
+    def _pose_keys(self, poses: np.ndarray) -> list[tuple]:
+        """Overlap-pruning cells of body poses: position, heading (and in 3D pitch/roll)."""
+        c = self.config
+        pos = np.round(poses[:, :3, 3] / c.prune_distance).astype(np.int64)
+        angle = math.radians(c.prune_angle_deg)
+        if self.planar:
+            yaw = np.arctan2(poses[:, 1, 0], poses[:, 0, 0])
+            bins = np.round(yaw / angle).astype(np.int64) % max(1, int(round(2 * math.pi / angle)))
+            return [tuple(p[:2]) + (int(b),) for p, b in zip(pos, bins)]
+        rotvec = np.round(so3_log(poses[:, :3, :3]) / angle).astype(np.int64)
+        return [tuple(p) + tuple(r) for p, r in zip(pos, rotvec)]
+
+    def _expand(self, parents: np.ndarray, poses: list[np.ndarray], seen: set) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Children of ``parents``: (parent ids, primitive ids, end poses), admissible and unpruned."""
+        c = self.config
+        parent_poses = np.stack([poses[i] for i in parents])
+        end = propagate_batch(parent_poses, self._v, self._w, self._dt)  # (Np, M, 4, 4), eq. (2)
+        n_par, n_prim = end.shape[:2]
+        ok = np.ones((n_par, n_prim), dtype=bool)
+        # Collision: the robot's ball must be known free along the whole primitive.
+        for k in range(1, c.collision_samples + 1):
+            mid = end if k == c.collision_samples else propagate_batch(
+                parent_poses, self._v, self._w, self._dt * (k / c.collision_samples))
+            ok &= self.predictor.known_free(mid[:, :, :3, 3].reshape(-1, 3), self.robot_radius).reshape(n_par, n_prim)
+        if not self.planar:
+            tilt = np.degrees(np.arccos(np.clip(end[:, :, 2, 2], -1.0, 1.0)))
+            ok &= tilt <= c.max_tilt_deg
+        pi, mi = np.nonzero(ok)
+        cand = end[pi, mi]
+        keep = []
+        for idx, key in enumerate(self._pose_keys(cand)):
+            if key not in seen:
+                seen.add(key)
+                keep.append(idx)
+        keep = np.asarray(keep, dtype=np.int64)
+        return parents[pi[keep]], mi[keep], cand[keep] if len(keep) else np.zeros((0, 4, 4))
+
+    # -------------------------------------------------------------- planning
+    def plan(self, T_world_body: np.ndarray) -> Plan:
+        """One planning step from the current body pose (Algorithm 1)."""
+        c = self.config
+        t_start = time.perf_counter()
+        self.predictor.refresh()
+        poses = [np.asarray(T_world_body, dtype=np.float64)]
+        parent = [-1]
+        prim = [-1]
+        level = [0]
+        seen = set(self._pose_keys(poses[0][None]))
+        frontier = np.array([0], dtype=np.int64)
+        offsets = [np.zeros(2, dtype=np.int64)]  # the root has no view
+        keys, prior, meas, gain = [], [], [], [np.zeros(1)]
+        n_meas = 0
+        t_predict = 0.0
+        horizon = c.horizon
+        built = 0
+        while True:
+            while built < horizon and len(frontier) and len(poses) < c.max_nodes:
+                par, mi, child = self._expand(frontier, poses, seen)
+                child = child[: max(0, c.max_nodes - len(poses))]
+                par, mi = par[: len(child)], mi[: len(child)]
+                built += 1
+                first_new = len(poses)
+                poses.extend(child)
+                parent.extend(par.tolist())
+                prim.extend(mi.tolist())
+                level.extend([built] * len(child))
+                frontier = np.arange(first_new, len(poses), dtype=np.int64)
+                if len(child):
+                    t0 = time.perf_counter()
+                    views = self.predictor.predict(child @ self.T_body_sensor)
+                    t_predict += time.perf_counter() - t0
+                    offsets.append(views.offsets[1:] + n_meas)
+                    n_meas += views.num_measurements
+                    keys.append(views.keys)
+                    prior.append(views.prior_var)
+                    meas.append(views.meas_precision)
+                    gain.append(views.gain)
+            values, best, visited = self._evaluate(parent, level, offsets, keys, prior, meas, gain, built)
+            best_value = float(values[best]) if best > 0 else 0.0
+            if best_value > c.info_min or horizon >= c.max_horizon or not len(frontier) \
+                    or len(poses) >= c.max_nodes:
+                break
+            horizon += 1  # Algorithm 1, line 16: look one primitive further
+        parent_a = np.asarray(parent, dtype=np.int64)
+        path = []
+        node = best
+        while node > 0:
+            path.append(node)
+            node = parent_a[node]
+        path = path[::-1]
+        node_poses = np.stack(poses)
+        first = self.primitives[prim[path[0]]] if path else None
+        return Plan(first, best_value, node_poses[[0] + path], node_poses, parent_a, values, horizon, n_meas,
+                    t_predict, time.perf_counter() - t_start, visited)
+
+    def _evaluate(self, parent, level, offsets, keys, prior, meas, gain, max_level):
+        n = len(parent)
+        parent_a = np.asarray(parent, dtype=np.int64)
+        first_child = np.full(n, -1, dtype=np.int64)
+        next_sibling = np.full(n, -1, dtype=np.int64)
+        for node in range(n - 1, 0, -1):  # children keep their creation order
+            p = parent_a[node]
+            next_sibling[node] = first_child[p]
+            first_child[p] = node
+        off = np.concatenate(offsets)
+        cat = (lambda parts, dt: np.concatenate(parts) if parts else np.zeros(0, dtype=dt))
+        return P.tree_values(parent_a, first_child, next_sibling, np.asarray(level, dtype=np.int64), off,
+                             cat(keys, np.int64), cat(prior, np.float64), cat(meas, np.float64),
+                             np.concatenate(gain), max_level, self.config.branch_and_bound)

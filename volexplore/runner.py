@@ -1,0 +1,176 @@
+"""One exploration run end to end: explorer, recorder, coverage, progress and outputs.
+
+This is what ``volexplore explore`` and ``volexplore reproduce`` call.  It makes
+sure that a run which stops for any reason (budget, exhausted information,
+Ctrl-C, an error) still closes its recording and writes its summary.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+
+from .config import Config
+from .coverage import ObservableSet
+from .errors import VolexploreError
+from .explorer import Explorer, StepRecord
+from .planner import Plan
+from .recorder import Recorder
+from .scene import Scene
+from .sensors import PinholeCamera
+from .tsdf import VoxelState
+
+
+def check_writable(path: Path | None, what: str) -> None:
+    """Fail before a long run, not after it, when an output cannot be written."""
+    if path is None:
+        return
+    parent = Path(path).parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise VolexploreError(f"cannot create the folder of {what} {path}: {exc.strerror or exc}") from exc
+    if Path(path).is_dir():
+        raise VolexploreError(f"{what} {path} is a folder")
+    probe = parent / f".volexplore-write-test-{Path(path).name}"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise VolexploreError(f"{what} {path} is not writable: {exc.strerror or exc}") from exc
+
+
+def write_json(path: Path, data: dict) -> None:
+    try:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps(data, indent=1) + "\n")
+    except OSError as exc:
+        raise VolexploreError(f"cannot write {path}: {exc.strerror or exc}") from exc
+
+
+class Progress:
+    """A one-line progress bar on stderr (a line every 25 steps when not a terminal)."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        self.total = total
+        self.enabled = enabled
+        self.tty = sys.stderr.isatty()
+        self.t0 = time.perf_counter()
+
+    def update(self, rec: StepRecord) -> None:
+        if not self.enabled or rec.step == 0:
+            return
+        width = 24
+        done = int(width * rec.step / max(1, self.total))
+        cov = "  n/a" if math.isnan(rec.coverage) else f"{rec.coverage * 100:5.1f}%"
+        line = (f"[{'#' * done}{'.' * (width - done)}] step {rec.step}/{self.total}  coverage {cov}  "
+                f"plan {rec.plan_time_s * 1000:6.1f} ms  nodes {rec.tree_nodes:5d}  "
+                f"t_sim {rec.sim_time_s:6.0f} s  wall {time.perf_counter() - self.t0:5.0f} s")
+        if self.tty:
+            print("\r" + line, end="", file=sys.stderr, flush=True)
+        elif rec.step % 25 == 0:
+            print(line, file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.enabled and self.tty:
+            print(file=sys.stderr)
+
+
+def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: list[float] | None = None,
+                    record: Path | None = None, summary: Path | None = None, save_map: Path | None = None,
+                    save_mesh: Path | None = None, progress: bool = True) -> dict:
+    """Explore ``scene`` with ``config``; returns the summary dict (also written to ``summary``)."""
+    for path, what in ((record, "recording"), (summary, "summary file"), (save_map, "map file"),
+                       (save_mesh, "mesh file")):
+        check_writable(path, what)
+    explorer = Explorer(scene, config, start=start)
+    observable = ObservableSet.compute(
+        scene, start_xyz=explorer.T_world_body[:3, 3], robot_radius=config.robot.radius,
+        max_range=config.sensor.max_range, voxel_size=config.map.voxel_size, bounds=explorer.bounds,
+        seed=config.seed)
+    explorer.coverage = observable
+    run_info = {"scene": scene_label, "mode": "2d" if explorer.two_d else "3d", "config": config.to_dict(),
+                "start": explorer.T_world_body.tolist(), "bounds": [b.tolist() for b in explorer.bounds]}
+    recorder = Recorder(record, config=run_info, two_d=explorer.two_d) if record else None
+    bar = Progress(config.explore.max_steps, progress)
+    trajectory: list[np.ndarray] = []
+    t0 = time.perf_counter()
+    result = None
+    try:
+        if recorder:
+            recorder.log_scene(np.asarray(scene.mesh.vertices), np.asarray(scene.mesh.triangles))
+
+        def on_step(rec: StepRecord, plan: Plan | None, depth: np.ndarray) -> None:
+            trajectory.append(rec.T_world_body[:3, 3].copy())
+            bar.update(rec)
+            if recorder:
+                _log_step(recorder, explorer, rec, plan, depth, np.array(trajectory))
+
+        result = explorer.run(on_step)
+    finally:
+        bar.close()
+        if recorder:
+            if result is not None and result.steps:
+                _log_map(recorder, explorer, result.steps[-1].step)
+                recorder.log_text(f"stopped: {result.stop_reason}")
+            recorder.close()
+            print(f"recording written to {record}", file=sys.stderr)
+    out = {"scene": scene_label, "mode": run_info["mode"], **result.summary(config.seed),
+           "observable": int(observable.num_observable), "wall_time_s": time.perf_counter() - t0,
+           "map_blocks": explorer.tsdf.num_blocks, "map_bytes": explorer.tsdf.memory_bytes}
+    if save_map:
+        out["map_file"] = str(explorer.tsdf.save(save_map))
+    if save_mesh:
+        mesh = explorer.tsdf.extract_mesh()
+        if not o3d.io.write_triangle_mesh(str(save_mesh), mesh):
+            raise VolexploreError(f"cannot write mesh file {save_mesh}")
+        out["mesh_file"] = str(save_mesh)
+    if summary:
+        write_json(summary, out)
+    return out
+
+
+def _log_map(recorder: Recorder, explorer: Explorer, step: int) -> None:
+    tsdf = explorer.tsdf
+    lo, hi = explorer.bounds
+    if explorer.two_d:
+        mean, var, state, extent = tsdf.slice_grid(lo, hi)
+        recorder.log_map_2d(mean, var, state, extent)
+    else:
+        mesh = tsdf.extract_mesh()
+        centres, _, var, _ = tsdf.voxels(VoxelState.TSDF)
+        recorder.log_map_3d(np.asarray(mesh.vertices), np.asarray(mesh.triangles), centres, var)
+    recorder.log_frontiers(tsdf.frontiers(lo, hi))
+
+
+def _log_step(recorder: Recorder, explorer: Explorer, rec: StepRecord, plan: Plan | None, depth: np.ndarray,
+              trajectory: np.ndarray) -> None:
+    metrics = {"entropy": rec.entropy, "average_entropy": rec.average_entropy, "tsdf_cells": rec.tsdf_cells,
+               "seen_cells": rec.seen_cells, "coverage": rec.coverage, "path_length_m": rec.path_length_m}
+    if plan is not None:
+        metrics.update(plan_time_s=rec.plan_time_s, best_value=rec.best_value, tree_nodes=rec.tree_nodes,
+                       horizon=rec.horizon)
+    metrics = {k: float(v) for k, v in metrics.items() if v is not None and np.isfinite(v)}
+    recorder.log_step(rec.step, rec.sim_time_s, T_world_body=rec.T_world_body, T_world_sensor=rec.T_world_sensor,
+                      trajectory=trajectory, metrics=metrics)
+    sensor = explorer.sensor
+    every = explorer.config.explore.map_log_every
+    if isinstance(sensor, PinholeCamera):
+        if rec.step % every == 0:
+            recorder.log_depth(np.where(np.isfinite(depth), depth, np.nan), sensor.intrinsic_matrix,
+                               sensor.max_range)
+    else:
+        rays = sensor.ray_directions().astype(np.float64)
+        ok = np.isfinite(depth)
+        pts = (rays[ok] * depth[ok, None]) @ rec.T_world_sensor[:3, :3].T + rec.T_world_sensor[:3, 3]
+        recorder.log_returns(pts)
+    if plan is not None:
+        recorder.log_plan(plan.tree_segments(), plan.best_path[:, :3, 3])
+    if rec.step % every == 0:
+        _log_map(recorder, explorer, rec.step)
