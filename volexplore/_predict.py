@@ -51,11 +51,12 @@ def _in_bounds(lo, hi, x, y, z):
 
 @njit(cache=True)
 def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, res, vs, mean, precision,
-                 state, lo, hi, max_t, trunc_neg, layer_z):
+                 state, lo, hi, min_range, max_t, trunc_neg, layer_z):
     """March one ray through the map (3D DDA).  Returns (depth, kind): the expected
     surface of eq. (12)-(13) (precision-weighted Laplace estimate over the run of
     TSDF voxels around the first zero crossing of the mean), a frontier (the first
-    unseen voxel, a surface with mean 0: Sec. V), or no return."""
+    unseen voxel at or beyond the minimum range: a surface with mean 0, Sec. V),
+    or no return."""
     ix = int(round(ox / vs))
     iy = int(round(oy / vs))
     iz = int(round(oz / vs)) if layer_z != layer_z else int(round(layer_z / vs))
@@ -74,7 +75,6 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, res, 
     sum_w = 0.0
     sum_wr = 0.0
     crossed = False
-    seen_any = False
     z_cross = 0.0
     t = 0.0
     while t <= max_t:
@@ -101,13 +101,10 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, res, 
                 return sum_wr / sum_w, SURFACE
             sum_w = 0.0
             sum_wr = 0.0
-            if st == UNKNOWN:
-                if seen_any:
-                    return zi, FRONTIER
-                # Unseen space around the sensor itself (e.g. closer than the minimum
-                # range): not a frontier, it is not next to seen space along this ray.
-            else:
-                seen_any = True
+            if st == UNKNOWN and zi >= min_range:
+                return zi, FRONTIER
+            # Unseen voxels closer than the minimum range cannot return anything (the
+            # sensor's blind zone): the ray looks through them.
         # Step to the next voxel along the ray.
         if tmx <= tmy and tmx <= tmz:
             t = tmx
@@ -204,7 +201,7 @@ def _predict_one(v, kind, params, rays, poses, key_origin, table, res, vs, mean,
         dy = R[1, 0] * rays[j, 0] + R[1, 1] * rays[j, 1] + R[1, 2] * rays[j, 2]
         dz = R[2, 0] * rays[j, 0] + R[2, 1] * rays[j, 1] + R[2, 2] * rays[j, 2]
         d, k = _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, res, vs,
-                            mean, precision, state, lo, hi, max_range, trunc_neg, layer_z)
+                            mean, precision, state, lo, hi, min_range, max_range, trunc_neg, layer_z)
         if k != NO_RETURN and min_range <= d <= max_range:
             depth[v, j] = d
             ret_kind[v, j] = k

@@ -1,0 +1,158 @@
+"""Prediction from the map (Sec. III-B, V) and the tree-search planner (Algorithm 1)."""
+
+import math
+
+import numpy as np
+import pytest
+
+import volexplore as vx
+from volexplore import _predict as P
+from volexplore.config import Config
+from volexplore.explorer import Explorer
+from volexplore.planner import PlannerConfig, TreePlanner
+from volexplore.predictor import MeasurementPredictor
+from volexplore.robot import T_BODY_CAMERA, differential_drive_primitives
+from volexplore.se3 import pose_from_xyz_yaw
+
+VOXEL = 0.05
+BOUNDS = (np.array([-10.0, -10.0, -10.0]), np.array([10.0, 10.0, 10.0]))
+
+
+def wall_map(r=2.0, views=3):
+    cam = vx.PinholeCamera.from_fov(64, 48, 58.0, min_range=0.3, max_range=6.0)
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+    for _ in range(views):
+        tsdf.integrate(np.full(cam.shape, r, np.float32), cam, np.eye(4))
+    return tsdf, cam
+
+
+def test_predicted_depth_is_the_mapped_surface_eq12_13():
+    tsdf, cam = wall_map(2.0)
+    pred = MeasurementPredictor(tsdf, cam.scaled(0.5), sigma0=1.0, bounds=BOUNDS)
+    views = pred.predict(np.eye(4)[None])
+    inner = views.depth.reshape(24, 32)[6:-6, 8:-8]
+    assert np.all(views.kind.reshape(24, 32)[6:-6, 8:-8] == P.SURFACE)
+    np.testing.assert_allclose(inner, 2.0, atol=0.01)
+    # Moving the camera 0.5 m closer moves the predicted surface with it.
+    T = np.eye(4)
+    T[2, 3] = 0.5
+    closer = pred.predict(T[None])
+    kind = closer.kind.reshape(24, 32)[6:-6, 8:-8]
+    assert np.all(kind == P.SURFACE)
+    np.testing.assert_allclose(closer.depth.reshape(24, 32)[6:-6, 8:-8], 1.5, atol=0.01)
+    # Moved back instead, the camera looks through unseen space first: a frontier at the
+    # minimum range (0.3 m), not the wall behind it.
+    T[2, 3] = -0.5
+    back = pred.predict(T[None])
+    assert np.all(back.kind == P.FRONTIER)
+    np.testing.assert_allclose(back.depth, 0.3, atol=0.05)
+
+
+def test_predicted_variance_update_eq14_for_mapped_voxels():
+    tsdf, cam = wall_map(2.0, views=1)
+    pred = MeasurementPredictor(tsdf, cam, sigma0=1.0, bounds=BOUNDS)
+    views = pred.predict(np.eye(4)[None])
+    assert views.num_measurements > 0
+    # Every measured voxel is a TSDF voxel whose prior is the map's variance; the predicted
+    # precision is that of the same view (1 / zeta^2 with depth 2): re-observing from the
+    # same pose halves the variance, so each voxel gains 1/2 log 2 (eq. 21).
+    centres = voxel_centres(views.keys)
+    # In front of the wall (no taper: w = 1 on both sides of the comparison).
+    central = (np.abs(centres[:, 0]) < 0.3) & (np.abs(centres[:, 1]) < 0.2) & (centres[:, 2] < 1.97)
+    assert central.sum() > 100
+    ratio = (views.prior_var * views.meas_precision)[central]
+    np.testing.assert_allclose(ratio, 1.0, rtol=0.05)
+    info = 0.5 * np.log1p(ratio)
+    np.testing.assert_allclose(info, 0.5 * math.log(2.0), rtol=0.05)
+
+
+def voxel_centres(keys):
+    """Unpack the predictor's int64 voxel keys (21 bits per axis, offset 2^20)."""
+    mask = (1 << 21) - 1
+    idx = np.stack([(keys >> 42) & mask, (keys >> 21) & mask, keys & mask], axis=1) - (1 << 20)
+    return idx * VOXEL
+
+
+def test_frontier_is_predicted_with_the_pseudo_prior():
+    """Seen free space, then unknown: the first unknown voxel is a surface N(0, sigma0^2)."""
+    row = vx.RowSensor(91, 60.0, min_range=0.3, max_range=4.5)
+    T = T_BODY_CAMERA.copy()
+    T[2, 3] = 0.5
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3, slice_height=0.5)
+    depth = np.full(row.shape, np.inf, np.float32)  # REP 117: nothing within 2 m ...
+    far = vx.RowSensor(91, 60.0, min_range=0.3, max_range=2.0)
+    tsdf.integrate(depth, far, T)  # ... so the fan is free up to z = 2 m and unknown beyond
+    sigma0 = 0.7
+    pred = MeasurementPredictor(tsdf, row, sigma0=sigma0, bounds=BOUNDS)
+    views = pred.predict(T[None])
+    centre = slice(30, 61)
+    assert np.all(views.kind[0, centre] == P.FRONTIER)
+    np.testing.assert_allclose(views.depth[0, centre], 2.05, atol=0.06)
+    assert views.num_measurements > 0 and np.allclose(views.prior_var, sigma0 ** 2)
+
+
+def test_no_return_through_known_free_space():
+    row = vx.RowSensor(91, 60.0, min_range=0.3, max_range=4.5)
+    T = T_BODY_CAMERA.copy()
+    T[2, 3] = 0.5
+    tsdf = vx.GaussianTSDF(VOXEL, slice_height=0.5)
+    tsdf.integrate(np.full(row.shape, np.inf, np.float32), row, T)  # free out to 4.5 m
+    views = MeasurementPredictor(tsdf, row, sigma0=1.0, bounds=BOUNDS).predict(T[None])
+    assert np.all(np.isnan(views.depth[0, 10:-10])) and views.num_measurements == 0
+
+
+def test_collision_check_treats_unknown_as_blocked():
+    tsdf, _ = wall_map(2.0)
+    pred = MeasurementPredictor(tsdf, vx.RowSensor(10, 60.0), sigma0=1.0, bounds=BOUNDS)
+    pts = np.array([[0.0, 0.0, 1.0],   # free, 1 m from the wall
+                    [0.0, 0.0, 1.85],  # within 0.2 m of the wall
+                    [0.0, 0.0, 2.5],   # behind the wall: unknown
+                    [5.0, 5.0, 1.0]])  # never seen
+    assert list(pred.known_free(pts, 0.2)) == [True, False, False, False]
+
+
+def explorer_after(seed, sensing_steps):
+    """A circles map explored for a few random steps: a random partial map."""
+    scene = vx.Scene.load("circles", seed=seed)
+    cfg = Config(seed=seed)
+    cfg.explore.max_steps = sensing_steps
+    ex = Explorer(scene, cfg)
+    ex.run()
+    return ex
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_branch_and_bound_returns_the_exhaustive_best_first_step(seed):
+    ex = explorer_after(seed, 3 + seed % 4)
+    rng = np.random.default_rng(seed)
+    pose = ex.T_world_body
+    results = []
+    for bnb in (False, True):
+        cfg = PlannerConfig(horizon=3 + int(rng.integers(0, 2)) if bnb is False else results[0][3],
+                            branch_and_bound=bnb)
+        planner = TreePlanner(cfg, ex.planner.primitives, ex.predictor, T_BODY_CAMERA, 0.2, planar=True)
+        plan = planner.plan(pose)
+        results.append((plan.first_step, plan.best_value, plan.visited, cfg.horizon, plan.num_nodes))
+    (first_ex, value_ex, visited_ex, _, n_ex), (first_bb, value_bb, visited_bb, _, n_bb) = results
+    assert n_ex == n_bb
+    assert first_bb == first_ex
+    assert value_bb == value_ex
+    assert visited_bb <= visited_ex
+
+
+def test_horizon_extends_while_information_is_below_info_min():
+    ex = explorer_after(0, 3)
+    prims = ex.planner.primitives
+    low = TreePlanner(PlannerConfig(horizon=1, max_horizon=4, info_min=1e12), prims, ex.predictor,
+                      T_BODY_CAMERA, 0.2, planar=True).plan(ex.T_world_body)
+    high = TreePlanner(PlannerConfig(horizon=1, max_horizon=4, info_min=0.0), prims, ex.predictor,
+                       T_BODY_CAMERA, 0.2, planar=True).plan(ex.T_world_body)
+    assert high.horizon == 1 and low.horizon == 4
+    assert low.num_nodes > high.num_nodes
+
+
+def test_overlap_pruning_keeps_one_node_per_pose_cell():
+    ex = explorer_after(1, 6)
+    plan = ex.planner.plan(ex.T_world_body)
+    keys = ex.planner._pose_keys(plan.node_poses)
+    assert len(set(keys)) == len(keys)
