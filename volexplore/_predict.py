@@ -28,20 +28,34 @@ def voxel_key(ix, iy, iz):
 
 
 @njit(cache=True, inline="always")
-def lookup(key_origin, table, res, ix, iy, iz):
-    """Flat buffer index of voxel (ix, iy, iz), or -1 where its block does not exist."""
-    bx = ix // res
-    by = iy // res
-    bz = iz // res
-    tx = bx - key_origin[0]
-    ty = by - key_origin[1]
-    tz = bz - key_origin[2]
+def _shift(res):
+    """log2 of the (power-of-two) block resolution."""
+    k = 0
+    while (1 << k) < res:
+        k += 1
+    return k
+
+
+@njit(cache=True, inline="always")
+def block_slot(key_origin, table, res, ix, iy, iz):
+    """Buffer slot of the block holding voxel (ix, iy, iz), or -1 where it does not exist."""
+    sh = _shift(res)
+    tx = (ix >> sh) - key_origin[0]  # arithmetic shift: floor division by res
+    ty = (iy >> sh) - key_origin[1]
+    tz = (iz >> sh) - key_origin[2]
     if tx < 0 or ty < 0 or tz < 0 or tx >= table.shape[0] or ty >= table.shape[1] or tz >= table.shape[2]:
         return -1
-    buf = table[tx, ty, tz]
+    return table[tx, ty, tz]
+
+
+@njit(cache=True, inline="always")
+def lookup(key_origin, table, res, ix, iy, iz):
+    """Flat buffer index of voxel (ix, iy, iz), or -1 where its block does not exist."""
+    buf = block_slot(key_origin, table, res, ix, iy, iz)
     if buf < 0:
         return -1
-    return buf * res * res * res + ((iz - bz * res) * res + (iy - by * res)) * res + (ix - bx * res)
+    m = res - 1
+    return ((buf * res + (iz & m)) * res + (iy & m)) * res + (ix & m)
 
 
 @njit(cache=True, inline="always")
@@ -50,8 +64,8 @@ def _in_bounds(lo, hi, x, y, z):
 
 
 @njit(cache=True)
-def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, res, vs, mean, precision,
-                 state, lo, hi, min_range, max_t, trunc_neg, layer_z):
+def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block_free, res, vs, mean,
+                 precision, state, lo, hi, min_range, max_t, trunc_neg, layer_z):
     """March one ray through the map (3D DDA).  Returns (depth, kind): the expected
     surface of eq. (12)-(13) (precision-weighted Laplace estimate over the run of
     TSDF voxels around the first zero crossing of the mean), a frontier (the first
@@ -81,10 +95,44 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, res, 
         px = ix * vs
         py = iy * vs
         pz = iz * vs
-        if not _in_bounds(lo, hi, px, py, pz):
-            break
+        # Outside the exploration bounds the ray still sees mapped surfaces (a floor at
+        # the lower bound has its band below it), but unseen space there is no frontier.
+        inside = _in_bounds(lo, hi, px, py, pz)
+        slot = block_slot(key_origin, table, res, ix, iy, iz)
+        if slot >= 0 and block_free[slot]:
+            # A block seen free throughout: nothing along the ray can change inside it,
+            # so jump to where the ray leaves the block.
+            if crossed:
+                return sum_wr / sum_w, SURFACE
+            sum_w = 0.0
+            sum_wr = 0.0
+            m = res - 1
+            t_exit = np.inf
+            if dx != 0:
+                edge = ((ix & ~m) + (res if sx > 0 else 0) - 0.5) * vs
+                t_exit = min(t_exit, (edge - ox) / dx)
+            if dy != 0:
+                edge = ((iy & ~m) + (res if sy > 0 else 0) - 0.5) * vs
+                t_exit = min(t_exit, (edge - oy) / dy)
+            if dz != 0 and layer_z != layer_z:
+                edge = ((iz & ~m) + (res if sz > 0 else 0) - 0.5) * vs
+                t_exit = min(t_exit, (edge - oz) / dz)
+            t_new = t_exit + 1e-7
+            jx = int(round((ox + t_new * dx) / vs))
+            jy = int(round((oy + t_new * dy) / vs))
+            jz = int(round((oz + t_new * dz) / vs)) if layer_z != layer_z else iz
+            if t_new > t and ((jx ^ ix) | (jy ^ iy) | (jz ^ iz)) & ~m != 0:  # left the block
+                t = t_new
+                ix, iy, iz = jx, jy, jz
+                tmx = ((ix + 0.5 * sx) * vs - ox) / dx if dx != 0 else inf
+                tmy = ((iy + 0.5 * sy) * vs - oy) / dy if dy != 0 else inf
+                if layer_z != layer_z:
+                    tmz = ((iz + 0.5 * sz) * vs - oz) / dz if dz != 0 else inf
+                continue
+            # (rounding kept the ray in the block: take an ordinary voxel step)
         zi = axz * (px - ox) + ayz * (py - oy) + azz * (pz - oz)  # e3^T R^T (x_i - p)
-        idx = lookup(key_origin, table, res, ix, iy, iz)
+        m = res - 1
+        idx = -1 if slot < 0 else ((slot * res + (iz & m)) * res + (iy & m)) * res + (ix & m)
         st = UNKNOWN if idx < 0 else state[idx]
         if st == TSDF:
             if crossed and zi > z_cross + trunc_neg:
@@ -101,6 +149,8 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, res, 
                 return sum_wr / sum_w, SURFACE
             sum_w = 0.0
             sum_wr = 0.0
+            if st == UNKNOWN and not inside:
+                break
             if st == UNKNOWN and zi >= min_range:
                 return zi, FRONTIER
             # Unseen voxels closer than the minimum range cannot return anything (the
@@ -140,7 +190,7 @@ def _hash_insert(keys, stamps, stamp, key):
 
 
 @njit(cache=True, parallel=True)
-def predict_views(kind, params, rays, poses, key_origin, table, res, vs, mean, precision, state,
+def predict_views(kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state,
                   lo, hi, min_range, max_range, trunc_pos, trunc_neg, taper_eps, noise_coeff,
                   depth_jump, prior_var_unknown, layer_z, max_meas):
     """Predicted measurements of every view (Sec. III-B).
@@ -178,7 +228,7 @@ def predict_views(kind, params, rays, poses, key_origin, table, res, vs, mean, p
         img_h = 1
     for v in prange(n_views):
         count[v], gain[v] = _predict_one(
-            v, kind, params, rays, poses, key_origin, table, res, vs, mean, precision, state, lo, hi,
+            v, kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state, lo, hi,
             min_range, max_range, trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
             prior_var_unknown, layer_z, max_meas, cap, img_w, img_h, depth, ret_kind, keys_out, prior_out,
             meas_out)
@@ -186,7 +236,7 @@ def predict_views(kind, params, rays, poses, key_origin, table, res, vs, mean, p
 
 
 @njit(cache=True)
-def _predict_one(v, kind, params, rays, poses, key_origin, table, res, vs, mean, precision, state, lo, hi,
+def _predict_one(v, kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state, lo, hi,
                  min_range, max_range, trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
                  prior_var_unknown, layer_z, max_meas, cap, img_w, img_h, depth, ret_kind, keys_out,
                  prior_out, meas_out):
@@ -200,7 +250,7 @@ def _predict_one(v, kind, params, rays, poses, key_origin, table, res, vs, mean,
         dx = R[0, 0] * rays[j, 0] + R[0, 1] * rays[j, 1] + R[0, 2] * rays[j, 2]
         dy = R[1, 0] * rays[j, 0] + R[1, 1] * rays[j, 1] + R[1, 2] * rays[j, 2]
         dz = R[2, 0] * rays[j, 0] + R[2, 1] * rays[j, 1] + R[2, 2] * rays[j, 2]
-        d, k = _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, res, vs,
+        d, k = _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block_free, res, vs,
                             mean, precision, state, lo, hi, min_range, max_range, trunc_neg, layer_z)
         if k != NO_RETURN and min_range <= d <= max_range:
             depth[v, j] = d

@@ -82,14 +82,18 @@ def resolve_bounds(scene: Scene, config: Config) -> tuple[np.ndarray, np.ndarray
     return lo, hi
 
 
-def resolve_start(scene: Scene, config: Config, start: list[float] | None = None) -> np.ndarray:
+def resolve_start(scene: Scene, config: Config, start: list[float] | None = None,
+                  bounds: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Start body pose: ``start`` (x, y[, z[, yaw]]), the config's, or one derived from the scene."""
     start = start if start is not None else config.explore.start
     clearance = config.robot.radius + config.robot.safety_margin
     if start is None:
-        T = scene.free_start(clearance)
-        if not scene.is_2d:
-            T[2, 3] = scene.bounds[0][2] + config.robot.sensor_height
+        # Prefer a start from which the walls are beyond the sensor's minimum range
+        # (else the first readings are all "too close" and nothing is known free).
+        try:
+            T = scene.free_start(max(clearance, config.sensor.min_range + config.map.voxel_size), bounds)
+        except VolexploreError:
+            T = scene.free_start(clearance, bounds)
         return T
     vals = [float(v) for v in start]
     if len(vals) < 2 or len(vals) > 4 or not all(math.isfinite(v) for v in vals):
@@ -120,7 +124,7 @@ class Explorer:
         self.tsdf = build_tsdf(config, slice_height=scene.slice_height if self.two_d else None)
         self.bounds = resolve_bounds(scene, config)
         self.T_body_sensor = T_BODY_CAMERA
-        self.T_world_body = resolve_start(scene, config, start)
+        self.T_world_body = resolve_start(scene, config, start, self.bounds)
         self._check_start()
         self.predictor = MeasurementPredictor(self.tsdf, planning_sensor(self.sensor, config.sensor.planning_scale),
                                               config.planner.sigma0, self.bounds)

@@ -90,6 +90,7 @@ class MeasurementPredictor:
         for start in range(0, len(poses), self.chunk):
             parts.append(P.predict_views(
                 self.kind, self.params, self.rays, poses[start:start + self.chunk], view.key_origin, view.table,
+                view.block_free,
                 view.block_resolution, view.voxel_size, view.mean, view.precision, view.state,
                 self.lo, self.hi, self.sensor.min_range, self.sensor.max_range, t.trunc_pos, t.trunc_neg,
                 t.taper_eps, float(self.sensor.noise_coeff), t.depth_jump, self.sigma0 ** 2, layer_z, max_meas))

@@ -940,11 +940,12 @@ class Scene:
             pts[:, 2] = self.slice_height
         return pts
 
-    def free_start(self, clearance: float) -> np.ndarray:
+    def free_start(self, clearance: float, bounds: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """A free start pose (world-from-body 4x4, body x forward, z up, yaw 0).
 
         The position has at least ``clearance`` metres to the surface and lies
-        near the centre of the largest connected region with that clearance:
+        near the centre of the largest connected region with that clearance (inside
+        ``bounds`` (lo, hi) when given):
         the grid point of that region closest to its centroid.  2D scenes use the
         occupancy map (exact distance transform, conservative by half a cell
         diagonal) and put the pose at ``z = slice_height``.  3D scenes search a
@@ -958,7 +959,10 @@ class Scene:
             ok, xy = self._clear_cells_2d(clearance)
             z = float(self.slice_height)
         else:
-            ok, xy, z = self._clear_cells_3d(clearance)
+            ok, xy, z = self._clear_cells_3d(clearance, bounds=bounds)
+        if bounds is not None:
+            lo, hi = (np.asarray(b, dtype=np.float64) for b in bounds)
+            ok &= np.all((xy >= lo[:2]) & (xy <= hi[:2]), axis=-1)
         labels, count = ndimage.label(ok)
         if count == 0:
             raise SceneError(f"scene {self.name!r}: no free pose with clearance {clearance} m")
@@ -980,10 +984,10 @@ class Scene:
         ok = occ.free & (dist - occ.resolution / math.sqrt(2.0) >= clearance)
         return ok, occ.cell_centers()
 
-    def _clear_cells_3d(self, clearance: float, max_points: int = 200_000,
-                        num_dirs: int = 8, enclosure_range: float = 20.0) -> tuple[np.ndarray, np.ndarray, float]:
+    def _clear_cells_3d(self, clearance: float, max_points: int = 200_000, num_dirs: int = 8,
+                        enclosure_range: float = 20.0, bounds=None) -> tuple[np.ndarray, np.ndarray, float]:
         """Grid points at a fixed height that are clear and enclosed, with their xy."""
-        lo, hi = self.bounds
+        lo, hi = self.bounds if bounds is None else (np.asarray(b, dtype=np.float64) for b in bounds)
         z = lo[2] + 1.0 if hi[2] - lo[2] >= 2.0 else 0.5 * (lo[2] + hi[2])
         area = max((hi[0] - lo[0]) * (hi[1] - lo[1]), 1e-6)
         step = max(0.1, math.sqrt(area / max_points))

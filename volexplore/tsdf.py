@@ -79,6 +79,7 @@ class MapView:
 
     key_origin: np.ndarray  # (3,) int64: block coordinates of table[0, 0, 0]
     table: np.ndarray  # (nx, ny, nz) int64: buffer slot, or -1 where no block exists
+    block_free: np.ndarray  # (capacity,) bool: every voxel of the slot's block is seen free
     mean: np.ndarray
     precision: np.ndarray
     state: np.ndarray
@@ -128,9 +129,8 @@ class GaussianTSDF:
                 f"taper_eps must satisfy 0 <= taper_eps < trunc_neg ({self.trunc_neg}), got {self.taper_eps!r}"
             )
         self.depth_jump = _positive("depth_jump", 2.0 * self.voxel_size if depth_jump is None else depth_jump)
-        if isinstance(block_resolution, bool) or not isinstance(block_resolution, (int, np.integer)) \
-                or not 2 <= block_resolution <= 32:
-            raise InputError(f"block_resolution must be an integer in [2, 32], got {block_resolution!r}")
+        if isinstance(block_resolution, bool) or block_resolution not in (2, 4, 8, 16, 32):
+            raise InputError(f"block_resolution must be a power of two in [2, 32], got {block_resolution!r}")
         self.block_resolution = int(block_resolution)
         if slice_height is not None and not math.isfinite(float(slice_height)):
             raise InputError(f"slice_height must be finite or None, got {slice_height!r}")
@@ -219,7 +219,11 @@ class GaussianTSDF:
             table = np.full(tuple(extent), -1, dtype=np.int64)
             k = keys.astype(np.int64) - origin
             table[k[:, 0], k[:, 1], k[:, 2]] = buf
-        return MapView(origin, table, mean, precision, state, self.block_resolution, self.voxel_size)
+        block_free = np.zeros(len(state) // self.block_resolution ** 3, dtype=np.bool_)
+        if len(buf):
+            blocks = state.reshape(-1, self.block_resolution ** 3)[buf]
+            block_free[buf] = np.all(blocks == VoxelState.SEEN_FREE, axis=1)
+        return MapView(origin, table, block_free, mean, precision, state, self.block_resolution, self.voxel_size)
 
     def mark_free(self, centres: np.ndarray, radius: float) -> None:
         """Mark every unknown voxel within ``radius`` of ``centres`` (N, 3) as seen free.
