@@ -104,11 +104,21 @@ def test_no_return_through_known_free_space():
 def test_collision_check_treats_unknown_as_blocked():
     tsdf, _ = wall_map(2.0)
     pred = MeasurementPredictor(tsdf, vx.RowSensor(10, 60.0), sigma0=1.0, bounds=BOUNDS)
-    pts = np.array([[0.0, 0.0, 1.0],   # free, 1 m from the wall
-                    [0.0, 0.0, 1.85],  # within 0.2 m of the wall
+    pts = np.array([[0.0, 0.0, 1.0],   # seen free, 1 m from the wall
+                    [0.0, 0.0, 1.75],  # TSDF, mean 0.25 >= radius, no occupied voxel in the ball
+                    [0.0, 0.0, 1.85],  # TSDF, mean 0.15: within the radius of the wall
                     [0.0, 0.0, 2.5],   # behind the wall: unknown
-                    [5.0, 5.0, 1.0]])  # never seen
-    assert list(pred.known_free(pts, 0.2)) == [True, False, False, False]
+                    [5.0, 5.0, 1.0],   # never seen
+                    [0.0, 0.0, 20.0]])  # outside the bounds
+    assert list(pred.known_free(pts, 0.2)) == [True, True, False, False, False, False]
+    # A (noisy) occupied voxel inside the robot's own body does not trap it.
+    flat, _ = tsdf._flat_indices(np.array([[0, 0, 30]]))  # the voxel at z = 1.5, seen free
+    mean, precision, state = tsdf._buffers()
+    mean[flat], precision[flat], state[flat] = -0.05, 1e4, vx.VoxelState.TSDF
+    pred.refresh()
+    here = np.array([[0.0, 0.0, 1.4]])
+    assert not pred.known_free(here, 0.2)[0]
+    assert pred.known_free(here, 0.2, body=np.array([0.0, 0.0, 1.45]))[0]
 
 
 def explorer_after(seed, sensing_steps):

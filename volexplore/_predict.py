@@ -211,13 +211,13 @@ def predict_views(kind, params, rays, poses, key_origin, table, block_free, res,
     n_rays = rays.shape[0]
     depth = np.full((n_views, n_rays), np.nan)
     ret_kind = np.zeros((n_views, n_rays), dtype=np.uint8)
-    keys_out = np.zeros((n_views, max_meas), dtype=np.int64)
-    prior_out = np.zeros((n_views, max_meas), dtype=np.float64)
-    meas_out = np.zeros((n_views, max_meas), dtype=np.float64)
+    keys_out = np.empty((n_views, max_meas), dtype=np.int64)  # filled up to count[v]
+    prior_out = np.empty((n_views, max_meas), dtype=np.float64)
+    meas_out = np.empty((n_views, max_meas), dtype=np.float64)
     count = np.zeros(n_views, dtype=np.int64)
     gain = np.zeros(n_views, dtype=np.float64)
     cap = 1
-    while cap < 4 * max_meas:
+    while cap < 2 * max_meas:  # at most max_meas distinct keys: the table stays at most half full
         cap *= 2
     half_voxel = 0.5 * vs
     if kind == PINHOLE:
@@ -273,6 +273,7 @@ def _predict_one(v, kind, params, rays, poses, key_origin, table, block_free, re
         t1 = d + trunc_neg
         step = 0.5 * vs / math.sqrt(dx * dx + dy * dy + dz * dz)
         t = t0
+        last_key = np.int64(-1)
         while t <= t1:
             px = ox + t * dx
             py = oy + t * dy
@@ -284,6 +285,9 @@ def _predict_one(v, kind, params, rays, poses, key_origin, table, block_free, re
             if n >= max_meas:
                 break
             key = voxel_key(ix, iy, iz)
+            if key == last_key:
+                continue  # the previous sample's voxel
+            last_key = key
             if not _hash_insert(set_keys, set_stamps, 1, key):
                 continue
             cx = ix * vs
@@ -474,20 +478,29 @@ def tree_values(parent, first_child, next_sibling, level, offsets, keys, prior, 
 
 
 @njit(cache=True, parallel=True)
-def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z):
-    """For each point, whether every voxel within ``radius`` is known free (seen free,
-    or TSDF with a positive mean) and inside the bounds: unknown space is not free."""
+def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, body):
+    """Collision check of robot positions against the map (Sec. VI).
+
+    A position is admissible when (1) its own voxel is known free with clearance:
+    seen free (farther than ``trunc_pos`` = radius + safety margin from every surface
+    seen through it) or a TSDF voxel with mean >= ``radius``, and (2) no voxel within
+    ``radius`` is known to be behind a surface (TSDF mean <= 0).  Unknown space is
+    not free: a position in an unseen voxel is never admissible.  Voxels inside the
+    robot's own body (the ball of ``radius`` around ``body``) are skipped in (2):
+    the robot stands there, and so is (1) for positions inside the body.  Positions
+    outside the bounds are not admissible."""
     n = points.shape[0]
     out = np.zeros(n, dtype=np.bool_)
     r = int(math.ceil(radius / vs))
     r2 = radius * radius
     for q in prange(n):
-        out[q] = _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, r2)
+        out[q] = _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, r2,
+                                body)
     return out
 
 
 @njit(cache=True)
-def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, r2):
+def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, r2, body):
     px, py, pz = points[q, 0], points[q, 1], points[q, 2]
     if layer_z == layer_z:
         pz = layer_z
@@ -496,6 +509,16 @@ def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, l
     cx = int(round(px / vs))
     cy = int(round(py / vs))
     cz = int(round(pz / vs))
+    ebx = px - body[0]
+    eby = py - body[1]
+    ebz = 0.0 if layer_z == layer_z else pz - body[2]
+    in_body = ebx * ebx + eby * eby + ebz * ebz <= r2
+    centre = lookup(key_origin, table, res, cx, cy, cz)
+    if not in_body:
+        if centre < 0:
+            return False
+        if not (state[centre] == SEEN_FREE or (state[centre] == TSDF and mean[centre] >= radius)):
+            return False
     ok = True
     rz = 0 if layer_z == layer_z else r
     for dz in range(-rz, rz + 1):
@@ -511,12 +534,13 @@ def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, l
                 ez = iz * vs - pz
                 if ex * ex + ey * ey + ez * ez > r2:
                     continue
+                bx = ix * vs - body[0]
+                by = iy * vs - body[1]
+                bz = 0.0 if layer_z == layer_z else iz * vs - body[2]
+                if bx * bx + by * by + bz * bz <= r2:
+                    continue  # the robot is standing there
                 idx = lookup(key_origin, table, res, ix, iy, iz)
-                if idx < 0:
-                    ok = False
-                    break
-                st = state[idx]
-                if st == UNKNOWN or (st == TSDF and mean[idx] <= 0.0):
+                if idx >= 0 and state[idx] == TSDF and mean[idx] <= 0.0:
                     ok = False
                     break
     return ok

@@ -41,6 +41,7 @@ class StepRecord:
     tsdf_cells: int
     seen_cells: int
     coverage: float
+    clearance_m: float  #: evaluation only: ground-truth clearance of the robot along the last motion
 
 
 @dataclass
@@ -66,6 +67,7 @@ class ExplorationResult:
             "stop_reason": self.stop_reason,
             "seed": seed,
             "trajectory": [s.T_world_sensor.reshape(-1).tolist() for s in self.steps],
+            "min_clearance_m": min((s.clearance_m for s in self.steps), default=math.nan),
         }
 
 
@@ -129,11 +131,13 @@ class Explorer:
         self.predictor = MeasurementPredictor(self.tsdf, planning_sensor(self.sensor, config.sensor.planning_scale),
                                               config.planner.sigma0, self.bounds)
         self.planner = TreePlanner(config.planner, config.motion.build(self.two_d), self.predictor,
-                                   self.T_body_sensor, config.robot.radius, planar=self.two_d)
+                                   self.T_body_sensor, config.robot.radius + config.robot.safety_margin,
+                                   planar=self.two_d)
         self.coverage = coverage
         self.rng = np.random.default_rng(config.seed)
         self.sim_time = 0.0
         self.path_length = 0.0
+        self.stop_requested = False  #: set (e.g. from a signal handler) to end the run after this step
 
     def _check_start(self) -> None:
         """The start must be inside the bounds and (ground truth: it is the simulator
@@ -162,8 +166,10 @@ class Explorer:
         self.tsdf.integrate(depth, self.sensor, self.T_world_sensor)
         return depth
 
-    def record(self, step: int, plan: Plan | None) -> StepRecord:
+    def record(self, step: int, plan: Plan | None, along: np.ndarray | None = None) -> StepRecord:
         t = self.tsdf
+        positions = (along if along is not None else self.T_world_body[None])[:, :3, 3]
+        clearance = float(np.min(self.scene.distance(positions)))  # ground truth, for evaluation only
         return StepRecord(
             step=step, sim_time_s=self.sim_time, path_length_m=self.path_length,
             T_world_body=self.T_world_body.copy(), T_world_sensor=self.T_world_sensor.copy(),
@@ -171,7 +177,8 @@ class Explorer:
             tree_nodes=plan.num_nodes if plan else 0, horizon=plan.horizon if plan else 0,
             entropy=t.entropy(), average_entropy=t.average_entropy(), tsdf_cells=t.num_tsdf_cells,
             seen_cells=t.num_seen_cells,
-            coverage=self.coverage.coverage(t) if self.coverage is not None else math.nan)
+            coverage=self.coverage.coverage(t) if self.coverage is not None else math.nan,
+            clearance_m=clearance)
 
     def run(self, callback=None) -> ExplorationResult:
         """Explore until the information runs out or a budget is spent.
@@ -203,10 +210,13 @@ class Explorer:
                 self.path_length += primitive.length
                 self.tsdf.mark_free(along[:, :3, 3], radius)
                 depth = self.sense()
-                rec = self.record(step, plan)
+                rec = self.record(step, plan, along)
                 result.steps.append(rec)
                 if callback:
                     callback(rec, plan, depth)
+                if self.stop_requested:
+                    result.stop_reason = "interrupted"
+                    break
                 if uninformative >= cfg.patience:
                     result.stop_reason = (f"information exhausted: best path below {cfg.stop_info} nats "
                                           f"for {cfg.patience} replans")

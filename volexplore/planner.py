@@ -81,7 +81,7 @@ class TreePlanner:
     """Algorithm 1 with overlap pruning and branch-and-bound."""
 
     def __init__(self, config: PlannerConfig, primitives: tuple[MotionPrimitive, ...],
-                 predictor: MeasurementPredictor, T_body_sensor: np.ndarray, robot_radius: float,
+                 predictor: MeasurementPredictor, T_body_sensor: np.ndarray, clearance: float,
                  planar: bool) -> None:
         if not primitives:
             raise ConfigError("the planner needs at least one motion primitive")
@@ -89,7 +89,7 @@ class TreePlanner:
         self.primitives = tuple(primitives)
         self.predictor = predictor
         self.T_body_sensor = np.asarray(T_body_sensor, dtype=np.float64)
-        self.robot_radius = float(robot_radius)
+        self.clearance = float(clearance)  # robot radius + safety margin = trunc_pos (Sec. VI)
         self.planar = planar
         self._v = np.array([p.v for p in self.primitives], dtype=np.float64)
         self._w = np.array([p.omega for p in self.primitives], dtype=np.float64)
@@ -119,7 +119,8 @@ class TreePlanner:
         for k in range(1, c.collision_samples + 1):
             mid = end if k == c.collision_samples else propagate_batch(
                 parent_poses, self._v, self._w, self._dt * (k / c.collision_samples))
-            ok &= self.predictor.known_free(mid[:, :, :3, 3].reshape(-1, 3), self.robot_radius).reshape(n_par, n_prim)
+            ok &= self.predictor.known_free(mid[:, :, :3, 3].reshape(-1, 3), self.clearance,
+                                            body=poses[0][:3, 3]).reshape(n_par, n_prim)
         if not self.planar:
             tilt = np.degrees(np.arccos(np.clip(end[:, :, 2, 2], -1.0, 1.0)))
             ok &= tilt <= c.max_tilt_deg

@@ -114,16 +114,21 @@ class MeasurementPredictor:
         return PredictedViews(depth, kind, offsets, np.concatenate(keys), np.concatenate(prior),
                               np.concatenate(meas), gain)
 
-    def known_free(self, points: np.ndarray, radius: float) -> np.ndarray:
-        """Whether the map knows the ball of ``radius`` around each point (N, 3) to be free."""
+    def known_free(self, points: np.ndarray, radius: float, body: np.ndarray | None = None) -> np.ndarray:
+        """Whether the robot (a ball of ``radius``) may stand at each point (N, 3); see
+        :func:`volexplore._predict.ball_known_free` for the rule.
+
+        ``body``: the robot's current position; its own ball counts as free (it stands
+        there), so that a noisy reading inside the body cannot trap it."""
         if self._view is None:
             self.refresh()
         v = self._view
         t = self.tsdf
         layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        body = np.full(3, np.inf) if body is None else np.asarray(body, dtype=np.float64).reshape(3)
         return P.ball_known_free(pts, float(radius), v.key_origin, v.table, v.block_resolution, v.voxel_size,
-                                 v.mean, v.state, self.lo, self.hi, layer_z)
+                                 v.mean, v.state, self.lo, self.hi, layer_z, body)
 
 
 def planning_sensor(sensor: Sensor, scale: float) -> Sensor:

@@ -7,9 +7,12 @@ Ctrl-C, an error) still closes its recording and writes its summary.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -112,7 +115,8 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
             if recorder:
                 _log_step(recorder, explorer, rec, plan, depth, np.array(trajectory))
 
-        result = explorer.run(on_step)
+        with _stop_on_sigint(explorer):
+            result = explorer.run(on_step)
     finally:
         bar.close()
         if recorder:
@@ -134,6 +138,27 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
     if summary:
         write_json(summary, out)
     return out
+
+
+@contextlib.contextmanager
+def _stop_on_sigint(explorer: Explorer):
+    """Ctrl-C ends the run cleanly after the current step (a second one aborts at once):
+    interrupting inside a JIT-compiled kernel would not unwind cleanly."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        if explorer.stop_requested:
+            raise KeyboardInterrupt
+        explorer.stop_requested = True
+        print("\nvolexplore: stopping after this step (Ctrl-C again to abort)", file=sys.stderr)
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _log_map(recorder: Recorder, explorer: Explorer, step: int) -> None:

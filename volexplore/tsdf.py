@@ -273,12 +273,15 @@ class GaussianTSDF:
         pose = check_pose(T_world_sensor, "T_world_sensor")
         if sensor.noise_coeff <= 0.0:
             raise InputError("sensor.noise_coeff must be > 0: the Gaussian TSDF needs a noise model (eq. 5)")
-        if not (np.isfinite(depth) | (depth == np.inf)).any():
-            return
         depth2d = depth.reshape(1, -1) if kind == K.ROW else depth
+        # Per-tile depth bounds (+inf rays count as returns at the maximum range).
+        tiles = K.depth_tiles(depth2d, float(sensor.max_range))
+        z_max = float(tiles[1].max())
+        if z_max == -math.inf:
+            return  # no usable ray
         rot = np.ascontiguousarray(pose[:3, :3].T)
         trans = -rot @ pose[:3, 3]
-        keys, all_free = self._candidate_keys(kind, params, sensor, pose, rot, trans, depth2d)
+        keys, all_free = self._candidate_keys(kind, params, sensor, pose, rot, trans, depth2d, tiles, z_max)
         if keys.shape[0] == 0:
             return
         buf = self._allocate(keys)
@@ -291,12 +294,10 @@ class GaussianTSDF:
             layer_lo, layer_hi, float(sensor.max_range),
         )
 
-    def _candidate_keys(self, kind, params, sensor, pose, rot, trans, depth2d) -> np.ndarray:
+    def _candidate_keys(self, kind, params, sensor, pose, rot, trans, depth2d, tiles, z_max) -> np.ndarray:
         """Keys of the blocks that the reading can touch: the frustum's bounding box,
         culled block by block against the depth image."""
-        usable = depth2d[np.isfinite(depth2d)]
-        nearest_far = float(sensor.max_range) if np.any(depth2d == np.inf) else 0.0
-        z_far = max(float(usable.max()) if usable.size else 0.0, nearest_far) + self.trunc_neg + self.voxel_size
+        z_far = z_max + self.trunc_neg + self.voxel_size
         if kind == K.PINHOLE:
             u = (np.array([0.0, sensor.width - 1.0]) - sensor.cx) / sensor.fx
             v = (np.array([0.0, sensor.height - 1.0]) - sensor.cy) / sensor.fy
@@ -310,7 +311,7 @@ class GaussianTSDF:
         lo = np.floor(np.floor(corners.min(axis=0) / self.voxel_size) / self.block_resolution).astype(np.int32)
         hi = np.floor(np.ceil(corners.max(axis=0) / self.voxel_size) / self.block_resolution).astype(np.int32)
         layer_lo, layer_hi = self.layer_bounds
-        tmin, tmax, tall = K.depth_tiles(depth2d, float(sensor.max_range))
+        tmin, tmax, tall = tiles
         return K.candidate_blocks(
             kind, params, rot, trans, depth2d, tmin, tmax, tall, lo, hi, self.block_size,
             self.trunc_pos, self.trunc_neg, layer_lo, layer_hi, self.voxel_size,

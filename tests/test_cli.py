@@ -1,0 +1,106 @@
+"""Short end-to-end runs of every user-facing command, and their error handling."""
+
+import json
+
+import numpy as np
+import pytest
+
+from volexplore.cli import main
+from volexplore.report import read_recording
+
+
+def test_map_command_writes_mesh_and_reports_accuracy(tmp_path, capsys):
+    out = tmp_path / "office.ply"
+    summary = tmp_path / "map.json"
+    assert main(["map", "office", "--views", "4", "--save-mesh", str(out), "--summary", str(summary),
+                 "--save-map", str(tmp_path / "map.npz")]) == 0
+    assert out.stat().st_size > 1000
+    data = json.loads(summary.read_text())
+    assert data["views"] == 4 and data["gaussian_tsdf"]["accuracy_m"] < 0.025
+    assert "accuracy" in capsys.readouterr().out
+
+
+def test_explore_2d_writes_recording_summary_and_map(tmp_path):
+    rrd, summary = tmp_path / "run.rrd", tmp_path / "run.json"
+    assert main(["explore", "circles", "--steps", "6", "--seed", "3", "--record", str(rrd), "--summary",
+                 str(summary), "--save-map", str(tmp_path / "map.npz"), "--quiet"]) == 0
+    data = json.loads(summary.read_text())
+    for key in ("steps", "sim_time_s", "path_length_m", "coverage", "entropy", "tsdf_cells", "seen_cells",
+                "plan_time_s", "stop_reason", "seed", "trajectory"):
+        assert key in data
+    assert data["steps"] == 6 and data["seed"] == 3 and len(data["trajectory"]) == 7
+    T = np.array(data["trajectory"][0]).reshape(4, 4)
+    assert T[2, 3] == pytest.approx(0.5)  # the slice height
+    rec = read_recording(rrd)
+    assert rec.complete and rec.config["config"]["seed"] == 3
+    assert len(rec.metrics["entropy"].values) == 7
+
+
+def test_explore_is_reproducible(tmp_path):
+    runs = []
+    for k in range(2):
+        summary = tmp_path / f"run{k}.json"
+        main(["explore", "hallway", "--steps", "4", "--record", str(tmp_path / f"r{k}.rrd"),
+              "--summary", str(summary), "--quiet"])
+        runs.append(json.loads(summary.read_text()))
+    assert runs[0]["trajectory"] == runs[1]["trajectory"] and runs[0]["entropy"] == runs[1]["entropy"]
+
+
+def test_report_command(tmp_path):
+    rrd = tmp_path / "run.rrd"
+    main(["explore", "circles", "--steps", "4", "--record", str(rrd), "--quiet"])
+    assert main(["report", str(rrd), "--out", str(tmp_path / "fig")]) == 0
+    for name in ("fig5.png", "coverage.png", "snapshots.png", "summary.md"):
+        assert (tmp_path / "fig" / name).stat().st_size > 0
+
+
+def test_reproduce_command_short(tmp_path):
+    assert main(["reproduce", "--out", str(tmp_path), "--steps", "3", "--quiet"]) == 0
+    table = (tmp_path / "summary.md").read_text()
+    for name in ("circles", "hallway", "intel"):
+        assert name in table and (tmp_path / f"{name}.rrd").is_file() and (tmp_path / name / "fig5.png").is_file()
+
+
+def test_view_missing_file_is_a_clear_error(tmp_path, capsys):
+    assert main(["view", str(tmp_path / "missing.rrd")]) == 2
+    assert "missing.rrd" in capsys.readouterr().err
+
+
+def test_bad_inputs_are_clear_errors(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[planner]\nhorizn = 3\n")
+    assert main(["explore", "circles", "--config", str(bad), "--quiet"]) == 2
+    assert "horizn" in capsys.readouterr().err
+    assert main(["explore", "circles", "--start", "0.0,0.0", "--quiet"]) == 2
+    assert "collision" in capsys.readouterr().err
+    assert main(["explore", "circles", "--start", "50,50", "--quiet"]) == 2
+    assert "outside" in capsys.readouterr().err
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["explore", "circles", "--record", str(blocker / "run.rrd"), "--quiet"]) == 2
+    assert "run.rrd" in capsys.readouterr().err
+    assert main(["explore", str(tmp_path / "nope.ply"), "--quiet"]) == 2
+    assert "nope.ply" in capsys.readouterr().err
+
+
+def test_interrupted_run_leaves_a_complete_recording(tmp_path):
+    """Ctrl-C (SIGINT) mid-run: the recording is closed, loadable, and its path is printed."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    rrd = tmp_path / "run.rrd"
+    proc = subprocess.Popen([sys.executable, "-m", "volexplore.cli", "explore", "hallway", "--steps", "100000",
+                             "--record", str(rrd), "--summary", str(tmp_path / "s.json")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (rrd.exists() and rrd.stat().st_size > 50_000):
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert str(rrd) in err
+    rec = read_recording(rrd)
+    assert rec.complete and len(rec.metrics["entropy"].values) > 1
+    assert json.loads((tmp_path / "s.json").read_text())["stop_reason"] == "interrupted"

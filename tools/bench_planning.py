@@ -1,0 +1,64 @@
+"""Planning speed: median planning step time, tree size and predicted voxel
+measurements per second, for the 2D Intel map and for 3D on the office.
+
+Each scene is first explored for a number of steps (so that the map is a real,
+partial one), then the planner's own timings are collected over the next steps.
+
+    .venv/bin/python tools/bench_planning.py [--warmup 40] [--steps 20]
+
+For scale: FPGA accelerators of fast occupancy mutual information reach about
+2.6e7 cell evaluations per second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+
+import numpy as np
+
+import volexplore as vx
+from volexplore.cli import _scene_config
+from volexplore.explorer import Explorer
+
+
+def bench(name: str, warmup: int, steps: int) -> dict:
+    config = _scene_config(name, None)
+    config.explore.max_steps = warmup + steps
+    config.explore.patience = 10 ** 6
+    explorer = Explorer(vx.Scene.load(name), config)
+    plans = []
+
+    def on_step(rec, plan, depth):
+        if plan is not None and rec.step > warmup:
+            plans.append(plan)
+
+    explorer.run(on_step)
+    return {
+        "scene": name,
+        "mode": "2D" if explorer.two_d else "3D",
+        "steps": len(plans),
+        "median_plan_ms": 1000 * statistics.median(p.plan_time_s for p in plans),
+        "median_nodes": statistics.median(p.num_nodes for p in plans),
+        "median_horizon": statistics.median(p.horizon for p in plans),
+        "meas_per_s": sum(p.num_measurements for p in plans) / sum(p.predict_time_s for p in plans),
+        "sensor": f"{explorer.predictor.rays.shape[0]} rays",
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--warmup", type=int, default=40, help="exploration steps before timing")
+    parser.add_argument("--steps", type=int, default=20, help="planning steps timed")
+    args = parser.parse_args()
+    print(f"{'scene':>8} {'mode':>4} {'steps':>5} {'median plan ms':>14} {'tree nodes':>10} {'horizon':>7} "
+          f"{'predicted voxel meas/s':>22} {'planning sensor':>16}")
+    for name in ("intel", "office"):
+        r = bench(name, args.warmup, args.steps)
+        print(f"{r['scene']:>8} {r['mode']:>4} {r['steps']:>5} {r['median_plan_ms']:14.1f} {r['median_nodes']:10.0f} "
+              f"{r['median_horizon']:7.0f} {r['meas_per_s']:22.3g} {r['sensor']:>16}")
+    print("targets: 2D <= 50 ms (horizon 3); 3D <= 1000 ms with >= 100 nodes; >= 5e6 predicted voxel meas/s in 3D")
+
+
+if __name__ == "__main__":
+    main()
