@@ -32,8 +32,13 @@ TSDF = np.uint8(2)
 #: Side of the square pixel tiles used to bound depth over a block's footprint.
 TILE = 8
 
+# Block modes of the integration (see candidate_blocks).
+FULL = np.uint8(0)
+ALL_FREE = np.uint8(1)
+IN_FRONT = np.uint8(2)
 
-@njit(cache=True, inline="always")
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _project(kind, params, xc, yc, zc, half_voxel):
     """Image coordinates ``(u, v)`` of a camera-frame point, and whether it is in view."""
     if zc <= 0.0:
@@ -49,7 +54,7 @@ def _project(kind, params, xc, yc, zc, half_voxel):
     return u, 0.0, ok
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def depth_tiles(depth2d, free_range):
     """Per-tile min and max of the valid depths of a (H, W) image, and whether every
     pixel of the tile is valid.  Tiles without a valid pixel get min=inf, max=-inf.
@@ -60,10 +65,18 @@ def depth_tiles(depth2d, free_range):
     tmin = np.full((th, tw), np.inf, dtype=np.float32)
     tmax = np.full((th, tw), -np.inf, dtype=np.float32)
     tall = np.ones((th, tw), dtype=np.bool_)
-    for r in range(h):
+    for ti in prange(th):  # one tile row per iteration: no two threads share a tile
+        _tile_row(depth2d, free_range, ti, tmin, tmax, tall)
+    return tmin, tmax, tall
+
+
+@njit(cache=True, error_model="numpy")
+def _tile_row(depth2d, free_range, ti, tmin, tmax, tall):
+    h, w = depth2d.shape
+    for r in range(ti * TILE, min(h, (ti + 1) * TILE)):
         for c in range(w):
             d = depth2d[r, c]
-            ti, tj = r // TILE, c // TILE
+            tj = c // TILE
             if d == np.inf:
                 d = free_range
             if d == d and d != -np.inf:
@@ -73,10 +86,9 @@ def depth_tiles(depth2d, free_range):
                     tmax[ti, tj] = d
             else:
                 tall[ti, tj] = False
-    return tmin, tmax, tall
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo, key_hi,
                      block_size, trunc_pos, trunc_neg, layer_lo, layer_hi, voxel_size):
     """Block keys (M, 3) inside ``[key_lo, key_hi]`` that the depth image can touch:
@@ -84,15 +96,16 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
     negative truncation behind, a measured surface.  ``rot``/``trans`` map world
     points into the sensor frame.  Conservative: it never misses a block.
 
-    Also returns, per block, whether *every* voxel of it is seen free (the block
-    projects wholly inside the image onto valid pixels, all farther than its far
-    side plus ``trunc_pos``): those blocks skip the per-voxel association."""
+    Also returns a mode per block: ``ALL_FREE`` when *every* voxel of it is seen free
+    (the block projects wholly inside the image onto valid pixels, all farther than
+    its far side plus ``trunc_pos``), ``IN_FRONT`` when it lies in front of every
+    surface over its footprint (its voxels can only be marked seen free), else ``FULL``."""
     h, w = depth2d.shape
     nx = key_hi[0] - key_lo[0] + 1
     ny = key_hi[1] - key_lo[1] + 1
     nz = key_hi[2] - key_lo[2] + 1
     out = np.empty((nx * ny * nz, 3), dtype=np.int32)
-    all_free = np.zeros(nx * ny * nz, dtype=np.bool_)
+    all_free = np.zeros(nx * ny * nz, dtype=np.uint8)  # block mode: FULL, ALL_FREE or IN_FRONT
     count = 0
     half_voxel = 0.5 * voxel_size
     for bx in range(key_lo[0], key_hi[0] + 1):
@@ -164,8 +177,11 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
                 if zmin > dmax + trunc_neg:
                     continue
                 inside = (not behind) and umin >= 0.0 and umax <= w - 1.0 and vmin >= 0.0 and vmax <= h - 1.0
-                all_free[count] = (kind == PINHOLE and inside and valid and zmax + trunc_pos < dmin
-                                   and layer_lo == -np.inf and layer_hi == np.inf)
+                if zmax + trunc_pos < dmin:
+                    # In front of every surface over its footprint: only seen-free marking.
+                    wholly = (kind == PINHOLE and inside and valid and layer_lo == -np.inf
+                              and layer_hi == np.inf)
+                    all_free[count] = ALL_FREE if wholly else IN_FRONT
                 out[count, 0] = bx
                 out[count, 1] = by
                 out[count, 2] = bz
@@ -173,7 +189,7 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
     return out[:count], all_free[:count]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def integrate_blocks(kind, params, rot, trans, depth2d, keys, all_free, flat_base,
                      mean, precision, state, block_res, voxel_size,
                      trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
@@ -192,7 +208,7 @@ def integrate_blocks(kind, params, rot, trans, depth2d, keys, all_free, flat_bas
                          depth_jump, layer_lo, layer_hi, free_range)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _integrate_block(b, kind, params, rot, trans, depth2d, keys, all_free, flat_base, mean, precision,
                      state, block_res, voxel_size, trunc_pos, trunc_neg, taper_eps, noise_coeff,
                      depth_jump, layer_lo, layer_hi, free_range):
@@ -202,7 +218,8 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, keys, all_free, flat_
     r3 = block_res * block_res * block_res
     half_voxel = 0.5 * voxel_size
     base = flat_base[b]
-    if all_free[b]:
+    mode = all_free[b]
+    if mode == ALL_FREE:
         for i in range(base, base + r3):
             if state[i] == UNKNOWN:
                 state[i] = SEEN_FREE
@@ -241,12 +258,27 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, keys, all_free, flat_
                     fu = min(max(fu, 0.0), 1.0)
                     fv = 0.0
                     n_nb = 2
+                if mode == IN_FRONT:
+                    # Every depth around is beyond z + trunc_pos: seen free if any ray returned.
+                    idx = base + (lz * block_res + ly) * block_res + lx
+                    if state[idx] == UNKNOWN:
+                        for k in range(n_nb):
+                            dc = k & 1
+                            dr = k >> 1
+                            d = depth2d[r0 + dr, c0 + dc]
+                            wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
+                            if wk > 0.0 and ((d == d and d != -np.inf and d != np.inf)
+                                             or (d == np.inf and zc <= free_range)):
+                                state[idx] = SEEN_FREE
+                                break
+                    continue
                 wsum = 0.0
                 zsum = 0.0
                 dmin = np.inf
                 dmax = -np.inf
                 best_w = -1.0
                 best_d = 0.0
+                wl2 = 0.0
                 far = False
                 for k in range(n_nb):
                     dc = k & 1
@@ -258,6 +290,8 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, keys, all_free, flat_
                     elif d == d and d != -np.inf and wk > 0.0:
                         wsum += wk
                         zsum += wk * d
+                        lam = noise_coeff * d * d
+                        wl2 += wk * wk * lam * lam
                         dmin = min(dmin, d)
                         dmax = max(dmax, d)
                         if wk > best_w:
@@ -275,17 +309,8 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, keys, all_free, flat_
                     zeta2 = (noise_coeff * best_d * best_d) ** 2
                 else:
                     zhat = zsum / wsum
-                    # zeta^2 = sum_k alpha_k^2 lambda(z_k^2)^2 (eq. 7), alphas summing to 1.
-                    zeta2 = 0.0
-                    for k in range(n_nb):
-                        dc = k & 1
-                        dr = k >> 1
-                        d = depth2d[r0 + dr, c0 + dc]
-                        wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
-                        if d == d and d != np.inf and d != -np.inf and wk > 0.0:
-                            a = wk / wsum
-                            lam = noise_coeff * d * d
-                            zeta2 += a * a * lam * lam
+                    # zeta^2 = sum_k alpha_k^2 lambda(z_k^2)^2 (eq. 7), alpha_k = w_k / sum w.
+                    zeta2 = wl2 / (wsum * wsum)
                 hk = zhat - zc
                 if hk > trunc_pos:
                     if state[idx] == UNKNOWN:

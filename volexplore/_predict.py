@@ -22,12 +22,12 @@ FRONTIER = 2
 _OFFSET = 1 << 20  # voxel indices are packed into one int64 key, 21 bits per axis
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def voxel_key(ix, iy, iz):
     return ((ix + _OFFSET) << 42) | ((iy + _OFFSET) << 21) | (iz + _OFFSET)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _shift(res):
     """log2 of the (power-of-two) block resolution."""
     k = 0
@@ -36,7 +36,7 @@ def _shift(res):
     return k
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def block_slot(key_origin, table, res, ix, iy, iz):
     """Buffer slot of the block holding voxel (ix, iy, iz), or -1 where it does not exist."""
     sh = _shift(res)
@@ -48,7 +48,7 @@ def block_slot(key_origin, table, res, ix, iy, iz):
     return table[tx, ty, tz]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def lookup(key_origin, table, res, ix, iy, iz):
     """Flat buffer index of voxel (ix, iy, iz), or -1 where its block does not exist."""
     buf = block_slot(key_origin, table, res, ix, iy, iz)
@@ -58,12 +58,12 @@ def lookup(key_origin, table, res, ix, iy, iz):
     return ((buf * res + (iz & m)) * res + (iy & m)) * res + (ix & m)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _in_bounds(lo, hi, x, y, z):
     return lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block_free, res, vs, mean,
                  precision, state, lo, hi, min_range, max_t, trunc_neg, layer_z):
     """March one ray through the map (3D DDA).  Returns (depth, kind): the expected
@@ -173,7 +173,7 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block
     return np.nan, NO_RETURN
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _hash_insert(keys, stamps, stamp, key):
     """Insert ``key`` into a per-view open-addressing set; False if already present."""
     mask = keys.shape[0] - 1
@@ -189,7 +189,7 @@ def _hash_insert(keys, stamps, stamp, key):
         slot = (slot + 1) & mask
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def predict_views(kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state,
                   lo, hi, min_range, max_range, trunc_pos, trunc_neg, taper_eps, noise_coeff,
                   depth_jump, prior_var_unknown, layer_z, max_meas):
@@ -235,7 +235,7 @@ def predict_views(kind, params, rays, poses, key_origin, table, block_free, res,
     return depth, ret_kind, keys_out, prior_out, meas_out, count, gain
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _predict_one(v, kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state, lo, hi,
                  min_range, max_range, trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
                  prior_var_unknown, layer_z, max_meas, cap, img_w, img_h, depth, ret_kind, keys_out,
@@ -369,7 +369,7 @@ def _predict_one(v, kind, params, rays, poses, key_origin, table, block_free, re
     return n, g
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tree_values(parent, first_child, next_sibling, level, offsets, keys, prior, meas, gain,
                 max_level, branch_and_bound):
     """Path information V of eq. (22) for every node of a tree of views, by depth-first
@@ -477,7 +477,7 @@ def tree_values(parent, first_child, next_sibling, level, offsets, keys, prior, 
     return values, best_node, visited
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, body):
     """Collision check of robot positions against the map (Sec. VI).
 
@@ -499,7 +499,7 @@ def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo,
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, r2, body):
     px, py, pz = points[q, 0], points[q, 1], points[q, 2]
     if layer_z == layer_z:

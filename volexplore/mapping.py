@@ -70,7 +70,9 @@ class Open3DNativeTSDF:
             block_count, o3c.Device("CPU:0"))
 
     def integrate(self, depth: np.ndarray, camera: PinholeCamera, T_world_sensor: np.ndarray) -> None:
-        depth_t = o3d.t.geometry.Image(o3c.Tensor.from_numpy(np.nan_to_num(depth, nan=0.0).astype(np.float32)))
+        # Open3D reads 0 as "no depth": NaN and REP 117's +-inf all become 0.
+        depth_t = o3d.t.geometry.Image(o3c.Tensor.from_numpy(
+            np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)))
         # Open3D shoots rays through pixel centres at (u + 0.5, v + 0.5): shift the principal point.
         K = camera.intrinsic_matrix.copy()
         K[0, 2] += 0.5

@@ -183,13 +183,18 @@ class GaussianTSDF:
     def _allocate(self, keys: np.ndarray) -> np.ndarray:
         """Buffer indices of the blocks ``keys`` (M, 3), allocating (and clearing) new ones."""
         hashmap = self._grid.hashmap()
-        keys_t = o3c.Tensor.from_numpy(np.ascontiguousarray(keys, dtype=np.int32))
-        buf, is_new = hashmap.activate(keys_t)
-        # activate may have rehashed: look the indices up again (NOTES.md).
-        buf, found = hashmap.find(keys_t)
+        keys = np.ascontiguousarray(keys, dtype=np.int32)
+        buf, found = hashmap.find(o3c.Tensor.from_numpy(keys))
+        buf, found = buf.numpy().astype(np.int64), found.numpy().astype(bool)
+        if found.all():
+            return buf  # the common case once a region is mapped: one hash lookup
+        missing = o3c.Tensor.from_numpy(np.ascontiguousarray(keys[~found]))
+        hashmap.activate(missing)
+        # activate may have rehashed into new buffers: look every index up again (NOTES.md).
+        buf, found_now = hashmap.find(o3c.Tensor.from_numpy(keys))
         buf = buf.numpy().astype(np.int64)
-        assert bool(found.numpy().all())
-        new = buf[is_new.numpy()]
+        assert bool(found_now.numpy().all())
+        new = buf[~found]
         if new.size:
             mean, precision, state = self._buffers()
             r3 = self.block_resolution ** 3
