@@ -54,7 +54,94 @@ def _project(kind, params, xc, yc, zc, half_voxel):
     return u, 0.0, ok
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+# Outcomes of the projective association.
+NO_MEASUREMENT = 0  # no usable ray around the voxel
+FAR_ONLY = 1  # only rays that saw nothing within range (REP 117 +inf)
+MEASURED = 2
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def associate(kind, params, img, u, v, xc, zc, noise_coeff, depth_jump):
+    """Projective association of eq. (6)-(7) for a voxel at camera-frame ``(xc, ., zc)``
+    projecting to image coordinates ``(u, v)`` of the depth image ``img`` (H, W).
+
+    The measurement is interpolated from the nearest rays: bilinearly over four pixels
+    for the camera, from the two rays around it (linearly in the homogeneous image
+    plane, eq. 6) for the row sensor.  Returns ``(status, z_hat, zeta^2)`` with
+    ``zeta^2 = sum_k alpha_k^2 lambda(z_k^2)^2`` (eq. 7), the weights renormalised over
+    the rays that returned.  Where their depths differ by more than ``depth_jump`` the
+    voxel sits at an occlusion edge and takes the nearest ray alone (interpolating
+    across it would put a surface in mid-air)."""
+    h_img, w_img = img.shape
+    c0 = min(int(u), w_img - 2)
+    if kind == PINHOLE:
+        r0 = min(int(v), h_img - 2)
+        fu = u - c0
+        fv = v - r0
+        n_nb = 4
+    else:
+        r0 = 0
+        t0 = math.tan(params[0] + c0 * params[1])
+        t1 = math.tan(params[0] + (c0 + 1) * params[1])
+        fu = min(max((xc / zc - t0) / (t1 - t0), 0.0), 1.0)
+        fv = 0.0
+        n_nb = 2
+    wsum = 0.0
+    zsum = 0.0
+    wl2 = 0.0
+    dmin = np.inf
+    dmax = -np.inf
+    best_w = -1.0
+    best_d = 0.0
+    far = False
+    for k in range(n_nb):
+        dc = k & 1
+        dr = k >> 1
+        d = img[r0 + dr, c0 + dc]
+        wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
+        if wk <= 0.0:
+            continue
+        if d == np.inf:
+            far = True
+        elif d == d and d != -np.inf:
+            lam = noise_coeff * d * d  # lambda(z^2), eq. (5), (23)
+            wsum += wk
+            zsum += wk * d
+            wl2 += wk * wk * lam * lam
+            dmin = min(dmin, d)
+            dmax = max(dmax, d)
+            if wk > best_w:
+                best_w = wk
+                best_d = d
+    if wsum <= 0.0:
+        return (FAR_ONLY if far else NO_MEASUREMENT), 0.0, 0.0
+    if dmax - dmin > depth_jump:
+        lam = noise_coeff * best_d * best_d
+        return MEASURED, best_d, lam * lam
+    return MEASURED, zsum / wsum, wl2 / (wsum * wsum)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def tapered(zeta2, hk, trunc_neg, taper_eps):
+    """The weighted measurement variance ``w zeta^2`` of Sec. III-C: ``w = 1`` for
+    ``h > -epsilon``, ``w = (delta - epsilon) / (h + delta)`` for ``-delta < h < -epsilon``
+    (``delta`` = the negative truncation): the linear weight taper of [7]."""
+    if hk < -taper_eps:
+        return zeta2 * (trunc_neg - taper_eps) / (hk + trunc_neg)
+    return zeta2
+
+
+@njit(cache=True, error_model="numpy")
+def clear_blocks(slots, r3, mean, precision, state):
+    """Reset the voxels of newly allocated block slots (Open3D leaves them uninitialised)."""
+    for s in slots:
+        base = s * r3
+        mean[base:base + r3] = 0.0
+        precision[base:base + r3] = 0.0
+        state[base:base + r3] = UNKNOWN
+
+
+@njit(cache=True, error_model="numpy")
 def depth_tiles(depth2d, free_range):
     """Per-tile min and max of the valid depths of a (H, W) image, and whether every
     pixel of the tile is valid.  Tiles without a valid pixel get min=inf, max=-inf.
@@ -65,7 +152,7 @@ def depth_tiles(depth2d, free_range):
     tmin = np.full((th, tw), np.inf, dtype=np.float32)
     tmax = np.full((th, tw), -np.inf, dtype=np.float32)
     tall = np.ones((th, tw), dtype=np.bool_)
-    for ti in prange(th):  # one tile row per iteration: no two threads share a tile
+    for ti in range(th):
         _tile_row(depth2d, free_range, ti, tmin, tmax, tall)
     return tmin, tmax, tall
 
@@ -241,76 +328,16 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, keys, all_free, flat_
                 u, v, ok = _project(kind, params, xc, yc, zc, half_voxel)
                 if not ok:
                     continue
-                # Nearest rays (eq. 6): the 2 (row) or 4 (camera) rays around (u, v).
-                if kind == PINHOLE:
-                    c0 = min(int(u), w_img - 2)
-                    r0 = min(int(v), h_img - 2)
-                    fu = u - c0
-                    fv = v - r0
-                    n_nb = 4
-                else:
-                    c0 = min(int(u), w_img - 2)
-                    r0 = 0
-                    # Interpolate linearly in the homogeneous image plane (tan of the angle).
-                    t0 = math.tan(params[0] + c0 * params[1])
-                    t1 = math.tan(params[0] + (c0 + 1) * params[1])
-                    fu = (xc / zc - t0) / (t1 - t0)
-                    fu = min(max(fu, 0.0), 1.0)
-                    fv = 0.0
-                    n_nb = 2
-                if mode == IN_FRONT:
-                    # Every depth around is beyond z + trunc_pos: seen free if any ray returned.
-                    idx = base + (lz * block_res + ly) * block_res + lx
-                    if state[idx] == UNKNOWN:
-                        for k in range(n_nb):
-                            dc = k & 1
-                            dr = k >> 1
-                            d = depth2d[r0 + dr, c0 + dc]
-                            wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
-                            if wk > 0.0 and ((d == d and d != -np.inf and d != np.inf)
-                                             or (d == np.inf and zc <= free_range)):
-                                state[idx] = SEEN_FREE
-                                break
-                    continue
-                wsum = 0.0
-                zsum = 0.0
-                dmin = np.inf
-                dmax = -np.inf
-                best_w = -1.0
-                best_d = 0.0
-                wl2 = 0.0
-                far = False
-                for k in range(n_nb):
-                    dc = k & 1
-                    dr = k >> 1
-                    d = depth2d[r0 + dr, c0 + dc]
-                    wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
-                    if d == np.inf:
-                        far = far or wk > 0.0
-                    elif d == d and d != -np.inf and wk > 0.0:
-                        wsum += wk
-                        zsum += wk * d
-                        lam = noise_coeff * d * d
-                        wl2 += wk * wk * lam * lam
-                        dmin = min(dmin, d)
-                        dmax = max(dmax, d)
-                        if wk > best_w:
-                            best_w = wk
-                            best_d = d
                 idx = base + (lz * block_res + ly) * block_res + lx
-                if wsum <= 0.0:
-                    if far and zc <= free_range and state[idx] == UNKNOWN:
-                        state[idx] = SEEN_FREE  # in front of a ray that saw nothing within range
+                status, zhat, zeta2 = associate(kind, params, depth2d, u, v, xc, zc, noise_coeff, depth_jump)
+                if status == NO_MEASUREMENT:
                     continue
-                if dmax - dmin > depth_jump:
-                    # Depth discontinuity: interpolating across it would invent a
-                    # surface in mid-air; associate with the nearest ray instead.
-                    zhat = best_d
-                    zeta2 = (noise_coeff * best_d * best_d) ** 2
-                else:
-                    zhat = zsum / wsum
-                    # zeta^2 = sum_k alpha_k^2 lambda(z_k^2)^2 (eq. 7), alpha_k = w_k / sum w.
-                    zeta2 = wl2 / (wsum * wsum)
+                if status == FAR_ONLY or mode == IN_FRONT:
+                    # In front of a ray that saw nothing within range, or of every surface
+                    # around (IN_FRONT blocks): seen free.
+                    if (status == MEASURED or zc <= free_range) and state[idx] == UNKNOWN:
+                        state[idx] = SEEN_FREE
+                    continue
                 hk = zhat - zc
                 if hk > trunc_pos:
                     if state[idx] == UNKNOWN:
@@ -318,10 +345,7 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, keys, all_free, flat_
                     continue
                 if hk <= -trunc_neg:
                     continue
-                # Weight taper (Sec. III-C): variance multiplier w behind the surface.
-                if hk < -taper_eps:
-                    zeta2 *= (trunc_neg - taper_eps) / (hk + trunc_neg)
-                meas_prec = 1.0 / zeta2
+                meas_prec = 1.0 / tapered(zeta2, hk, trunc_neg, taper_eps)
                 if state[idx] != TSDF:
                     # First observation initialises the voxel with the measurement.
                     mean[idx] = hk

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ._kernels import PINHOLE, SEEN_FREE, TSDF, UNKNOWN, _project
+from ._kernels import MEASURED, PINHOLE, SEEN_FREE, TSDF, UNKNOWN, _project, associate, tapered
 
 NO_RETURN = 0
 SURFACE = 1
@@ -309,56 +309,13 @@ def _predict_one(v, kind, params, rays, poses, key_origin, table, block_free, re
             u, vv, ok = _project(kind, params, xc, yc, zc, half_voxel if layer_z != layer_z else np.inf)
             if not ok:
                 continue
-            c0 = min(int(u), img_w - 2)
-            r0 = min(int(vv), img_h - 2) if kind == PINHOLE else 0
-            fu = u - c0
-            fv = vv - r0 if kind == PINHOLE else 0.0
-            if kind != PINHOLE:
-                ta = math.tan(params[0] + c0 * params[1])
-                tb = math.tan(params[0] + (c0 + 1) * params[1])
-                fu = min(max((xc / zc - ta) / (tb - ta), 0.0), 1.0)
-            n_nb = 4 if kind == PINHOLE else 2
-            wsum = 0.0
-            zsum = 0.0
-            dmin = np.inf
-            dmax = -np.inf
-            best_w = -1.0
-            best_d = 0.0
-            for kk in range(n_nb):
-                dc = kk & 1
-                dr = kk >> 1
-                dk = img[r0 + dr, c0 + dc]
-                wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
-                if dk == dk and wk > 0.0:
-                    wsum += wk
-                    zsum += wk * dk
-                    dmin = min(dmin, dk)
-                    dmax = max(dmax, dk)
-                    if wk > best_w:
-                        best_w = wk
-                        best_d = dk
-            if wsum <= 0.0:
+            status, zhat, zeta2 = associate(kind, params, img, u, vv, xc, zc, noise_coeff, depth_jump)
+            if status != MEASURED:
                 continue
-            if dmax - dmin > depth_jump:
-                zhat = best_d
-                zeta2 = (noise_coeff * best_d * best_d) ** 2
-            else:
-                zhat = zsum / wsum
-                zeta2 = 0.0
-                for kk in range(n_nb):
-                    dc = kk & 1
-                    dr = kk >> 1
-                    dk = img[r0 + dr, c0 + dc]
-                    wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
-                    if dk == dk and wk > 0.0:
-                        a = wk / wsum
-                        lam = noise_coeff * dk * dk
-                        zeta2 += a * a * lam * lam  # zeta^2(mu~_j1, mu~_j2) of eq. (14)
             hk = zhat - zc
             if hk > trunc_pos or hk <= -trunc_neg:
                 continue
-            if hk < -taper_eps:
-                zeta2 *= (trunc_neg - taper_eps) / (hk + trunc_neg)
+            zeta2 = tapered(zeta2, hk, trunc_neg, taper_eps)
             prior = prior_var_unknown if st == UNKNOWN else 1.0 / np.float64(precision[idx])
             p = 1.0 / zeta2
             keys_out[v, n] = key
@@ -417,17 +374,7 @@ def tree_values(parent, first_child, next_sibling, level, offsets, keys, prior, 
     stack_node = np.empty(2 * n_nodes + 2, dtype=np.int64)
     stack_phase = np.empty(2 * n_nodes + 2, dtype=np.int64)
     undo_mark = np.zeros(n_nodes, dtype=np.int64)
-    sp = 0
-    c = first_child[0]
-    # Push root's children in reverse so that they are visited in creation order.
-    tmp = []
-    while c >= 0:
-        tmp.append(c)
-        c = next_sibling[c]
-    for i in range(len(tmp) - 1, -1, -1):
-        stack_node[sp] = tmp[i]
-        stack_phase[sp] = 0
-        sp += 1
+    sp = _push_children(0, first_child, next_sibling, stack_node, stack_phase, 0)
     while sp > 0:
         sp -= 1
         n = stack_node[sp]
@@ -465,16 +412,26 @@ def tree_values(parent, first_child, next_sibling, level, offsets, keys, prior, 
         sp += 1
         if branch_and_bound and v + remaining[level[n]] <= best:
             continue  # no descendant can beat the best path found so far
-        c = first_child[n]
-        tmp = []
-        while c >= 0:
-            tmp.append(c)
-            c = next_sibling[c]
-        for i in range(len(tmp) - 1, -1, -1):
-            stack_node[sp] = tmp[i]
-            stack_phase[sp] = 0
-            sp += 1
+        sp = _push_children(n, first_child, next_sibling, stack_node, stack_phase, sp)
     return values, best_node, visited
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _push_children(node, first_child, next_sibling, stack_node, stack_phase, sp):
+    """Push ``node``'s children (to be entered) so that they pop in creation order."""
+    count = 0
+    c = first_child[node]
+    while c >= 0:
+        count += 1
+        c = next_sibling[c]
+    k = sp + count - 1
+    c = first_child[node]
+    while c >= 0:
+        stack_node[k] = c
+        stack_phase[k] = 0
+        k -= 1
+        c = next_sibling[c]
+    return sp + count
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

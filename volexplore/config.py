@@ -126,7 +126,7 @@ class ExploreConfig:
     start: list[float] | None = None  #: x, y[, z[, yaw]] of the start; default: derived from the scene
     bounds_min: list[float] | None = None  #: exploration bounds (lower corner); default: the scene's box
     bounds_max: list[float] | None = None  #: exploration bounds (upper corner)
-    map_log_every: int = 10  #: log the map images / mesh every this many steps
+    map_log_every: int = 25  #: log the map images / mesh and the search tree every this many steps
 
     def __post_init__(self) -> None:
         for name in ("max_steps", "patience", "map_log_every"):

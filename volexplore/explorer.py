@@ -131,8 +131,7 @@ class Explorer:
         self.predictor = MeasurementPredictor(self.tsdf, planning_sensor(self.sensor, config.sensor.planning_scale),
                                               config.planner.sigma0, self.bounds)
         self.planner = TreePlanner(config.planner, config.motion.build(self.two_d), self.predictor,
-                                   self.T_body_sensor, config.robot.radius + config.robot.safety_margin,
-                                   planar=self.two_d)
+                                   self.T_body_sensor, config.robot.radius, planar=self.two_d)
         self.coverage = coverage
         self.rng = np.random.default_rng(config.seed)
         self.sim_time = 0.0

@@ -89,7 +89,7 @@ class TreePlanner:
         self.primitives = tuple(primitives)
         self.predictor = predictor
         self.T_body_sensor = np.asarray(T_body_sensor, dtype=np.float64)
-        self.clearance = float(clearance)  # robot radius + safety margin = trunc_pos (Sec. VI)
+        self.clearance = float(clearance)  # the robot radius: trunc_pos adds the safety margin (Sec. VI)
         self.planar = planar
         self._v = np.array([p.v for p in self.primitives], dtype=np.float64)
         self._w = np.array([p.omega for p in self.primitives], dtype=np.float64)

@@ -195,7 +195,7 @@ def _log_step(recorder: Recorder, explorer: Explorer, rec: StepRecord, plan: Pla
         ok = np.isfinite(depth)
         pts = (rays[ok] * depth[ok, None]) @ rec.T_world_sensor[:3, :3].T + rec.T_world_sensor[:3, 3]
         recorder.log_returns(pts)
-    if plan is not None:
-        recorder.log_plan(plan.tree_segments(), plan.best_path[:, :3, 3])
-    if rec.step % every == 0:
+    if rec.step % every == 0:  # big entities are logged at the map rate to keep files small
+        if plan is not None:
+            recorder.log_plan(plan.tree_segments(), plan.best_path[:, :3, 3])
         _log_map(recorder, explorer, rec.step)

@@ -194,14 +194,8 @@ class GaussianTSDF:
         buf, found_now = hashmap.find(o3c.Tensor.from_numpy(keys))
         buf = buf.numpy().astype(np.int64)
         assert bool(found_now.numpy().all())
-        new = buf[~found]
-        if new.size:
-            mean, precision, state = self._buffers()
-            r3 = self.block_resolution ** 3
-            flat = (new[:, None] * r3 + np.arange(r3)[None, :]).reshape(-1)
-            mean[flat] = 0.0
-            precision[flat] = 0.0
-            state[flat] = VoxelState.UNKNOWN
+        mean, precision, state = self._buffers()
+        K.clear_blocks(buf[~found], self.block_resolution ** 3, mean, precision, state)
         return buf
 
     def _active(self) -> tuple[np.ndarray, np.ndarray]:
