@@ -192,7 +192,7 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
     ny = key_hi[1] - key_lo[1] + 1
     nz = key_hi[2] - key_lo[2] + 1
     out = np.empty((nx * ny * nz, 3), dtype=np.int32)
-    all_free = np.zeros(nx * ny * nz, dtype=np.uint8)  # block mode: FULL, ALL_FREE or IN_FRONT
+    block_mode = np.zeros(nx * ny * nz, dtype=np.uint8)  # block mode: FULL, ALL_FREE or IN_FRONT
     count = 0
     half_voxel = 0.5 * voxel_size
     for bx in range(key_lo[0], key_hi[0] + 1):
@@ -268,16 +268,16 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
                     # In front of every surface over its footprint: only seen-free marking.
                     wholly = (kind == PINHOLE and inside and valid and layer_lo == -np.inf
                               and layer_hi == np.inf)
-                    all_free[count] = ALL_FREE if wholly else IN_FRONT
+                    block_mode[count] = ALL_FREE if wholly else IN_FRONT
                 out[count, 0] = bx
                 out[count, 1] = by
                 out[count, 2] = bz
                 count += 1
-    return out[:count], all_free[:count]
+    return out[:count], block_mode[:count]
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def integrate_blocks(kind, params, rot, trans, depth2d, keys, all_free, flat_base,
+def integrate_blocks(kind, params, rot, trans, depth2d, keys, block_mode, flat_base,
                      mean, precision, state, block_res, voxel_size,
                      trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
                      layer_lo, layer_hi, free_range):
@@ -290,22 +290,21 @@ def integrate_blocks(kind, params, rot, trans, depth2d, keys, all_free, flat_bas
     Sec. III-C); ``h <= -trunc_neg``: occluded, untouched.
     """
     for b in prange(keys.shape[0]):
-        _integrate_block(b, kind, params, rot, trans, depth2d, keys, all_free, flat_base, mean, precision,
+        _integrate_block(b, kind, params, rot, trans, depth2d, keys, block_mode, flat_base, mean, precision,
                          state, block_res, voxel_size, trunc_pos, trunc_neg, taper_eps, noise_coeff,
                          depth_jump, layer_lo, layer_hi, free_range)
 
 
 @njit(cache=True, error_model="numpy")
-def _integrate_block(b, kind, params, rot, trans, depth2d, keys, all_free, flat_base, mean, precision,
+def _integrate_block(b, kind, params, rot, trans, depth2d, keys, block_mode, flat_base, mean, precision,
                      state, block_res, voxel_size, trunc_pos, trunc_neg, taper_eps, noise_coeff,
                      depth_jump, layer_lo, layer_hi, free_range):
     """One block of :func:`integrate_blocks` (a plain function: numba's parfor
     transformation mis-handles this loop body when inlined into ``prange``)."""
-    h_img, w_img = depth2d.shape
     r3 = block_res * block_res * block_res
     half_voxel = 0.5 * voxel_size
     base = flat_base[b]
-    mode = all_free[b]
+    mode = block_mode[b]
     if mode == ALL_FREE:
         for i in range(base, base + r3):
             if state[i] == UNKNOWN:
@@ -321,6 +320,9 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, keys, all_free, flat_
         for ly in range(block_res):
             py = (oy + ly) * voxel_size
             for lx in range(block_res):
+                idx = base + (lz * block_res + ly) * block_res + lx
+                if mode == IN_FRONT and state[idx] != UNKNOWN:
+                    continue  # already seen; in front of every surface nothing else can change
                 px = (ox + lx) * voxel_size
                 xc = rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz + trans[0]
                 yc = rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz + trans[1]
@@ -328,7 +330,6 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, keys, all_free, flat_
                 u, v, ok = _project(kind, params, xc, yc, zc, half_voxel)
                 if not ok:
                     continue
-                idx = base + (lz * block_res + ly) * block_res + lx
                 status, zhat, zeta2 = associate(kind, params, depth2d, u, v, xc, zc, noise_coeff, depth_jump)
                 if status == NO_MEASUREMENT:
                     continue
