@@ -44,6 +44,11 @@ def _check_ranges(min_range: float, max_range: float) -> None:
         raise InputError(f"max_range must be finite and > min_range ({min_range}), got {max_range!r}")
 
 
+def _check_noise(owner: str, noise_coeff: float) -> None:
+    if not (math.isfinite(noise_coeff) and noise_coeff >= 0.0):
+        raise InputError(f"{owner}.noise_coeff must be finite and >= 0, got {noise_coeff!r}")
+
+
 @dataclass(frozen=True)
 class PinholeCamera:
     """A pinhole depth camera.
@@ -74,8 +79,7 @@ class PinholeCamera:
             if not math.isfinite(getattr(self, name)):
                 raise InputError(f"PinholeCamera.{name} must be finite, got {getattr(self, name)!r}")
         _check_ranges(self.min_range, self.max_range)
-        if not (math.isfinite(self.noise_coeff) and self.noise_coeff >= 0.0):
-            raise InputError(f"PinholeCamera.noise_coeff must be finite and >= 0, got {self.noise_coeff!r}")
+        _check_noise("PinholeCamera", self.noise_coeff)
 
     @classmethod
     def from_fov(
@@ -157,8 +161,7 @@ class RowSensor:
         if hfov >= 180.0:
             raise InputError(f"RowSensor.hfov_deg must be < 180, got {self.hfov_deg!r}")
         _check_ranges(self.min_range, self.max_range)
-        if not (math.isfinite(self.noise_coeff) and self.noise_coeff >= 0.0):
-            raise InputError(f"RowSensor.noise_coeff must be finite and >= 0, got {self.noise_coeff!r}")
+        _check_noise("RowSensor", self.noise_coeff)
 
     @property
     def shape(self) -> tuple[int]:
