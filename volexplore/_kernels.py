@@ -193,6 +193,7 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
     nz = key_hi[2] - key_lo[2] + 1
     out = np.empty((nx * ny * nz, 3), dtype=np.int32)
     block_mode = np.zeros(nx * ny * nz, dtype=np.uint8)  # block mode: FULL, ALL_FREE or IN_FRONT
+    block_depth = np.zeros((nx * ny * nz, 2), dtype=np.float64)  # nearest, farthest depth over the footprint
     count = 0
     half_voxel = 0.5 * voxel_size
     for bx in range(key_lo[0], key_hi[0] + 1):
@@ -269,15 +270,17 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
                     wholly = (kind == PINHOLE and inside and valid and layer_lo == -np.inf
                               and layer_hi == np.inf)
                     block_mode[count] = ALL_FREE if wholly else IN_FRONT
+                block_depth[count, 0] = dmin
+                block_depth[count, 1] = dmax
                 out[count, 0] = bx
                 out[count, 1] = by
                 out[count, 2] = bz
                 count += 1
-    return out[:count], block_mode[:count]
+    return out[:count], block_mode[:count], block_depth[:count]
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def integrate_blocks(kind, params, rot, trans, depth2d, keys, block_mode, flat_base,
+def integrate_blocks(kind, params, rot, trans, depth2d, keys, block_mode, block_depth, flat_base,
                      mean, precision, state, block_res, voxel_size,
                      trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
                      layer_lo, layer_hi, free_range):
@@ -290,13 +293,15 @@ def integrate_blocks(kind, params, rot, trans, depth2d, keys, block_mode, flat_b
     Sec. III-C); ``h <= -trunc_neg``: occluded, untouched.
     """
     for b in prange(keys.shape[0]):
-        _integrate_block(b, kind, params, rot, trans, depth2d, keys, block_mode, flat_base, mean, precision,
+        _integrate_block(b, kind, params, rot, trans, depth2d, keys, block_mode, block_depth, flat_base, mean,
+                         precision,
                          state, block_res, voxel_size, trunc_pos, trunc_neg, taper_eps, noise_coeff,
                          depth_jump, layer_lo, layer_hi, free_range)
 
 
 @njit(cache=True, error_model="numpy")
-def _integrate_block(b, kind, params, rot, trans, depth2d, keys, block_mode, flat_base, mean, precision,
+def _integrate_block(b, kind, params, rot, trans, depth2d, keys, block_mode, block_depth, flat_base, mean,
+                     precision,
                      state, block_res, voxel_size, trunc_pos, trunc_neg, taper_eps, noise_coeff,
                      depth_jump, layer_lo, layer_hi, free_range):
     """One block of :func:`integrate_blocks` (a plain function: numba's parfor
@@ -310,6 +315,8 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, keys, block_mode, fla
             if state[i] == UNKNOWN:
                 state[i] = SEEN_FREE
         return
+    far_limit = block_depth[b, 1] + trunc_neg
+    near_limit = block_depth[b, 0] - trunc_pos
     ox = keys[b, 0] * block_res
     oy = keys[b, 1] * block_res
     oz = keys[b, 2] * block_res
@@ -327,6 +334,10 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, keys, block_mode, fla
                 xc = rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz + trans[0]
                 yc = rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz + trans[1]
                 zc = rot[2, 0] * px + rot[2, 1] * py + rot[2, 2] * pz + trans[2]
+                # Depth bounds over the block's footprint decide many voxels without projecting:
+                # behind every surface (untouched), or in front of all of them and already seen.
+                if zc > far_limit or (zc < near_limit and state[idx] != UNKNOWN):
+                    continue
                 u, v, ok = _project(kind, params, xc, yc, zc, half_voxel)
                 if not ok:
                     continue

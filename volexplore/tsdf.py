@@ -280,14 +280,20 @@ class GaussianTSDF:
             return  # no usable ray
         rot = np.ascontiguousarray(pose[:3, :3].T)
         trans = -rot @ pose[:3, 3]
-        keys, block_mode = self._candidate_keys(kind, params, sensor, pose, rot, trans, depth2d, tiles, z_max)
+        keys, block_mode, block_depth = self._candidate_keys(kind, params, sensor, pose, rot, trans, depth2d,
+                                                             tiles, z_max)
         if keys.shape[0] == 0:
             return
+        # Balance the two halves of the parallel loop (static chunks): sort by mode, then deal
+        # the expensive (FULL) and cheap blocks alternately into the halves.
+        order = np.argsort(block_mode, kind="stable")
+        order = np.concatenate([order[0::2], order[1::2]])
+        keys, block_mode, block_depth = keys[order], block_mode[order], block_depth[order]
         buf = self._allocate(keys)
         mean, precision, state = self._buffers()
         layer_lo, layer_hi = self.layer_bounds
         K.integrate_blocks(
-            kind, params, rot, trans, depth2d, keys, block_mode, buf * self.block_resolution ** 3,
+            kind, params, rot, trans, depth2d, keys, block_mode, block_depth, buf * self.block_resolution ** 3,
             mean, precision, state, self.block_resolution, self.voxel_size,
             self.trunc_pos, self.trunc_neg, self.taper_eps, float(sensor.noise_coeff), self.depth_jump,
             layer_lo, layer_hi, float(sensor.max_range),
