@@ -81,7 +81,7 @@ import numpy as np
 import open3d as o3d
 from scipy import ndimage
 
-from .errors import InputError, MapFileError, VolexploreError
+from .errors import InputError, MapFileError, VolexploreError, check_number
 from .scene import Scene
 from .tsdf import GaussianTSDF, VoxelState
 
@@ -100,26 +100,6 @@ PathLike = Union[str, Path]
 
 
 # --------------------------------------------------------------------------- helpers
-
-
-def _positive(value, name: str) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be a number, got {value!r}") from None
-    if not (math.isfinite(value) and value > 0.0):
-        raise InputError(f"{name} must be a finite number > 0, got {value!r}")
-    return value
-
-
-def _nonneg(value, name: str) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be a number, got {value!r}") from None
-    if not (math.isfinite(value) and value >= 0.0):
-        raise InputError(f"{name} must be a finite number >= 0, got {value!r}")
-    return value
 
 
 def _count(value, name: str, minimum: int = 1) -> int:
@@ -353,10 +333,10 @@ class ObservableSet:
             raise InputError(f"scene must be a volexplore Scene, got {type(scene).__name__}")
         t0 = time.perf_counter()
         start = _vec3(start_xyz, "start_xyz")
-        robot_radius = _nonneg(robot_radius, "robot_radius")
-        max_range = _positive(max_range, "max_range")
-        voxel_size = _positive(voxel_size, "voxel_size")
-        view_spacing = _positive(view_spacing, "view_spacing")
+        robot_radius = check_number("robot_radius", robot_radius, strict=False)
+        max_range = check_number("max_range", max_range)
+        voxel_size = check_number("voxel_size", voxel_size)
+        view_spacing = check_number("view_spacing", view_spacing)
         max_views = _count(max_views, "max_views")
         max_grid_points = _count(max_grid_points, "max_grid_points")
         chunk_elements = _count(chunk_elements, "chunk_elements", 1000)
@@ -378,7 +358,7 @@ class ObservableSet:
         num_directions = _count(num_directions, "num_directions")
         if pose_spacing is None:
             pose_spacing = max(2.0 * voxel_size, 0.1)
-        pose_spacing = _positive(pose_spacing, "pose_spacing")
+        pose_spacing = check_number("pose_spacing", pose_spacing)
         params = {"start_xyz": start.tolist(), "num_directions": num_directions,
                   "pose_spacing": None if scene.is_2d else pose_spacing, "view_spacing": view_spacing,
                   "max_views": max_views, "seed": int(seed)}
@@ -579,7 +559,7 @@ class ObservableSet:
             return state != VoxelState.UNKNOWN
         pts = self.surface_points
         vs = tsdf.voxel_size
-        tol = 2.0 * vs if tolerance is None else _nonneg(tolerance, "tolerance")
+        tol = 2.0 * vs if tolerance is None else check_number("tolerance", tolerance, strict=False)
         seen = np.zeros(pts.shape[0], dtype=bool)
         if pts.shape[0] == 0 or tsdf.num_blocks == 0:
             return seen

@@ -24,3 +24,17 @@ class ConfigError(VolexploreError):
 
 class InputError(VolexploreError):
     """An array argument (depth image, pose, points) has the wrong shape, dtype or values."""
+
+
+def check_number(name: str, value, *, minimum: float = 0.0, strict: bool = True) -> float:
+    """``value`` as a finite float ``> minimum`` (``>= minimum`` unless ``strict``), else
+    an :class:`InputError` naming ``name``."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a number, got {value!r}") from None
+    ok = number > minimum if strict else number >= minimum
+    if not (number == number and abs(number) != float("inf") and ok):
+        relation = ">" if strict else ">="
+        raise InputError(f"{name} must be a finite number {relation} {minimum:g}, got {value!r}")
+    return number

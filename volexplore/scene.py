@@ -36,7 +36,7 @@ import numpy as np
 import open3d as o3d
 from scipy import ndimage
 
-from .errors import InputError, SceneError
+from .errors import InputError, SceneError, check_number
 from .se3 import check_pose, check_pose_batch
 from .sensors import Sensor, sensor_noise
 
@@ -94,25 +94,6 @@ def _as_points(points: np.ndarray, name: str, dims: tuple[int, ...]) -> np.ndarr
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{name} must be finite (contains NaN or inf)")
     return arr
-
-
-def _check_nonneg(value: float, name: str) -> float:
-    """A finite number >= 0, else :class:`InputError`."""
-    try:
-        value = float(value)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a number, got {value!r}") from exc
-    if not (math.isfinite(value) and value >= 0.0):
-        raise InputError(f"{name} must be finite and >= 0, got {value!r}")
-    return value
-
-
-def _check_positive(value: float, name: str) -> float:
-    """A finite number > 0, else :class:`InputError`."""
-    value = _check_nonneg(value, name)
-    if value == 0.0:
-        raise InputError(f"{name} must be > 0, got {value!r}")
-    return value
 
 
 def _check_seed(seed: int, name: str = "seed") -> int:
@@ -305,7 +286,7 @@ class OccupancyMap:
             raise InputError(f"OccupancyMap.occupied must be a non-empty 2D bool array, "
                              f"got dtype {occ.dtype}, shape {occ.shape}")
         self.occupied = np.ascontiguousarray(occ)
-        self.resolution = _check_positive(self.resolution, "OccupancyMap.resolution")
+        self.resolution = check_number("OccupancyMap.resolution", self.resolution)
         origin = tuple(float(v) for v in self.origin)
         if len(origin) != 3 or not all(math.isfinite(v) for v in origin):
             raise InputError(f"OccupancyMap.origin must be 3 finite numbers (x, y, yaw), got {self.origin!r}")
@@ -513,7 +494,7 @@ def extrude_occupancy(occ_map: OccupancyMap, wall_height: float = DEFAULT_WALL_H
     (fully vectorised) to keep big maps small.  Normals point from the occupied
     into the free side.  The floor is not part of the mesh.
     """
-    height = _check_positive(wall_height, "wall_height")
+    height = check_number("wall_height", wall_height)
     res = occ_map.resolution
     ox, oy = occ_map.origin[0], occ_map.origin[1]
     solid = np.pad(occ_map.occupied, 1, constant_values=True)  # padded index = real index + 1
@@ -597,17 +578,17 @@ def random_circles_map(size: float = 10.0, num_circles: int = 12,
     that come within ``start_clearance`` of the room centre (a free start pose).
     Raises :class:`InputError` if ``num_circles`` circles do not fit.
     """
-    size = _check_positive(size, "size")
-    resolution = _check_positive(resolution, "resolution")
+    size = check_number("size", size)
+    resolution = check_number("resolution", resolution)
     seed = _check_seed(seed)
-    clearance = _check_nonneg(clearance, "clearance")
-    wall_clearance = _check_nonneg(wall_clearance, "wall_clearance")
-    start_clearance = _check_nonneg(start_clearance, "start_clearance")
+    clearance = check_number("clearance", clearance, strict=False)
+    wall_clearance = check_number("wall_clearance", wall_clearance, strict=False)
+    start_clearance = check_number("start_clearance", start_clearance, strict=False)
     if isinstance(num_circles, bool) or not isinstance(num_circles, (int, np.integer)) or num_circles < 0:
         raise InputError(f"num_circles must be a non-negative integer, got {num_circles!r}")
     if len(radius_range) != 2:
         raise InputError(f"radius_range must be (min, max), got {radius_range!r}")
-    r_min, r_max = (_check_positive(v, "radius_range") for v in radius_range)
+    r_min, r_max = (check_number("radius_range", v) for v in radius_range)
     if r_min > r_max:
         raise InputError(f"radius_range must be (min, max) with min <= max, got {radius_range!r}")
     rows, cols = _grid_cells(size, size, resolution)
@@ -646,7 +627,7 @@ def hallway_map(seed: int = 0, resolution: float = GENERATED_RESOLUTION) -> Occu
     (at least 0.45 m thick).
     """
     seed = _check_seed(seed)
-    resolution = _check_positive(resolution, "resolution")
+    resolution = check_number("resolution", resolution)
     rows, cols = _grid_cells(*HALLWAY_SIZE, resolution)
     s = np.random.default_rng(seed).uniform(-0.5, 0.5, size=4)
     dead_ends = (
@@ -775,8 +756,8 @@ class Scene:
         """
         if not isinstance(occ_map, OccupancyMap):
             raise SceneError(f"scene {name!r}: expected an OccupancyMap, got {type(occ_map).__name__}")
-        wall_height = _check_positive(wall_height, "wall_height")
-        slice_height = wall_height / 2.0 if slice_height is None else _check_positive(slice_height, "slice_height")
+        wall_height = check_number("wall_height", wall_height)
+        slice_height = wall_height / 2.0 if slice_height is None else check_number("slice_height", slice_height)
         if slice_height >= wall_height:
             raise InputError(f"slice_height ({slice_height}) must be below wall_height ({wall_height})")
         if not np.any(occ_map.free):
@@ -909,7 +890,7 @@ class Scene:
         """
         if self.occupancy is not None:
             return self.occupancy.is_occupied(_as_points(points, "points", (2, 3)))
-        tol = _check_nonneg(tol, "tol")
+        tol = check_number("tol", tol, strict=False)
         return self.distance(points) <= tol
 
     def sample_surface(self, n: int, seed: int = 0) -> np.ndarray:
@@ -954,7 +935,7 @@ class Scene:
         enclosed (8 horizontal rays all hit within 20 m).  Raises
         :class:`SceneError` if there is no such pose.
         """
-        clearance = _check_nonneg(clearance, "clearance")
+        clearance = check_number("clearance", clearance, strict=False)
         if self.occupancy is not None:
             ok, xy = self._clear_cells_2d(clearance)
             z = float(self.slice_height)

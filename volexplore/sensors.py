@@ -18,7 +18,7 @@ from typing import Union
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, check_number
 
 #: Kinect depth noise coefficient of eq. (23): sigma(z) = 1.425e-3 z^2 (metres).
 KINECT_NOISE_COEFF = 1.425e-3
@@ -28,13 +28,6 @@ def sensor_noise(depth: np.ndarray | float, noise_coeff: float = KINECT_NOISE_CO
     """Standard deviation ``lambda(z^2) = noise_coeff * z^2`` of a depth reading (eq. 5, 23)."""
     depth = np.asarray(depth, dtype=np.float64)
     return noise_coeff * depth * depth
-
-
-def _check_positive(name: str, value: float) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value <= 0.0:
-        raise InputError(f"{name} must be a finite number > 0, got {value!r}")
-    return value
 
 
 def _check_ranges(min_range: float, max_range: float) -> None:
@@ -73,8 +66,8 @@ class PinholeCamera:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 2:
                 raise InputError(f"PinholeCamera.{name} must be an integer >= 2, got {value!r}")
-        _check_positive("PinholeCamera.fx", self.fx)
-        _check_positive("PinholeCamera.fy", self.fy)
+        check_number("PinholeCamera.fx", self.fx)
+        check_number("PinholeCamera.fy", self.fy)
         for name in ("cx", "cy"):
             if not math.isfinite(getattr(self, name)):
                 raise InputError(f"PinholeCamera.{name} must be finite, got {getattr(self, name)!r}")
@@ -95,14 +88,14 @@ class PinholeCamera:
     ) -> "PinholeCamera":
         """Camera with the principal point at the image centre and square pixels
         unless ``vfov_deg`` is given."""
-        hfov = _check_positive("hfov_deg", hfov_deg)
+        hfov = check_number("hfov_deg", hfov_deg)
         if hfov >= 180.0:
             raise InputError(f"hfov_deg must be < 180, got {hfov_deg!r}")
         fx = (width / 2.0) / math.tan(math.radians(hfov) / 2.0)
         if vfov_deg is None:
             fy = fx
         else:
-            vfov = _check_positive("vfov_deg", vfov_deg)
+            vfov = check_number("vfov_deg", vfov_deg)
             if vfov >= 180.0:
                 raise InputError(f"vfov_deg must be < 180, got {vfov_deg!r}")
             fy = (height / 2.0) / math.tan(math.radians(vfov) / 2.0)
@@ -157,7 +150,7 @@ class RowSensor:
     def __post_init__(self) -> None:
         if isinstance(self.num_rays, bool) or not isinstance(self.num_rays, (int, np.integer)) or self.num_rays < 2:
             raise InputError(f"RowSensor.num_rays must be an integer >= 2, got {self.num_rays!r}")
-        hfov = _check_positive("RowSensor.hfov_deg", self.hfov_deg)
+        hfov = check_number("RowSensor.hfov_deg", self.hfov_deg)
         if hfov >= 180.0:
             raise InputError(f"RowSensor.hfov_deg must be < 180, got {self.hfov_deg!r}")
         _check_ranges(self.min_range, self.max_range)

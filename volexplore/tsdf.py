@@ -31,7 +31,7 @@ import numpy as np
 import open3d as o3d
 
 from . import _kernels as K
-from .errors import InputError, MapFileError
+from .errors import InputError, MapFileError, check_number
 from .se3 import check_pose
 from .sensors import PinholeCamera, RowSensor, Sensor, check_depth
 
@@ -48,16 +48,6 @@ class VoxelState(IntEnum):
     UNKNOWN = 0
     SEEN_FREE = 1
     TSDF = 2
-
-
-def _positive(name: str, value: float) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(value) or value <= 0.0:
-        raise InputError(f"{name} must be a finite number > 0, got {value!r}")
-    return value
 
 
 def _sensor_params(sensor: Sensor) -> tuple[int, np.ndarray]:
@@ -120,15 +110,15 @@ class GaussianTSDF:
         slice_height: float | None = None,
         initial_blocks: int = 4096,
     ) -> None:
-        self.voxel_size = _positive("voxel_size", voxel_size)
-        self.trunc_pos = _positive("trunc_pos", trunc_pos)
-        self.trunc_neg = _positive("trunc_neg", 2.0 * self.voxel_size if trunc_neg is None else trunc_neg)
+        self.voxel_size = check_number("voxel_size", voxel_size)
+        self.trunc_pos = check_number("trunc_pos", trunc_pos)
+        self.trunc_neg = check_number("trunc_neg", 2.0 * self.voxel_size if trunc_neg is None else trunc_neg)
         self.taper_eps = float(self.voxel_size if taper_eps is None else taper_eps)
         if not (math.isfinite(self.taper_eps) and 0.0 <= self.taper_eps < self.trunc_neg):
             raise InputError(
                 f"taper_eps must satisfy 0 <= taper_eps < trunc_neg ({self.trunc_neg}), got {self.taper_eps!r}"
             )
-        self.depth_jump = _positive("depth_jump", 2.0 * self.voxel_size if depth_jump is None else depth_jump)
+        self.depth_jump = check_number("depth_jump", 2.0 * self.voxel_size if depth_jump is None else depth_jump)
         if isinstance(block_resolution, bool) or block_resolution not in (2, 4, 8, 16, 32):
             raise InputError(f"block_resolution must be a power of two in [2, 32], got {block_resolution!r}")
         self.block_resolution = int(block_resolution)
