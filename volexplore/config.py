@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,7 +62,7 @@ class RobotConfig:
 
     radius: float = 0.2  #: m
     safety_margin: float = 0.1  #: added to the radius for the positive truncation (Sec. VI), m
-    sensor_height: float = 0.5  #: height of the sensor above the floor when a start is derived, m
+    sensor_height: float = 0.5  #: 3D: height of a start given without z, above the scene floor, m
 
     def __post_init__(self) -> None:
         for name in ("radius", "sensor_height"):
@@ -195,7 +196,7 @@ def _coerce(hint, value, name: str):
         return _convert(hint, value, name)
     origin = typing.get_origin(hint)
     args = typing.get_args(hint)
-    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+    if origin in (typing.Union, getattr(types, "UnionType", None)):
         if value is None and type(None) in args:
             return None
         hint = next(a for a in args if a is not type(None))

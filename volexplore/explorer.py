@@ -100,10 +100,10 @@ def resolve_start(scene: Scene, config: Config, start: list[float] | None = None
     vals = [float(v) for v in start]
     if len(vals) < 2 or len(vals) > 4 or not all(math.isfinite(v) for v in vals):
         raise VolexploreError(f"start must be X,Y[,Z[,YAW]] with finite numbers, got {start!r}")
-    z = vals[2] if len(vals) > 2 else (scene.slice_height if scene.is_2d else
-                                       scene.bounds[0][2] + config.robot.sensor_height)
     if scene.is_2d:
-        z = scene.slice_height
+        z = scene.slice_height  # the 2D robot lives in the slice plane
+    else:
+        z = vals[2] if len(vals) > 2 else scene.bounds[0][2] + config.robot.sensor_height
     yaw = vals[3] if len(vals) > 3 else 0.0
     return pose_from_xyz_yaw(vals[0], vals[1], z, yaw)
 
@@ -167,6 +167,7 @@ class Explorer:
 
     def record(self, step: int, plan: Plan | None, along: np.ndarray | None = None) -> StepRecord:
         t = self.tsdf
+        stats = t.statistics()
         positions = (along if along is not None else self.T_world_body[None])[:, :3, 3]
         clearance = float(np.min(self.scene.distance(positions)))  # ground truth, for evaluation only
         return StepRecord(
@@ -174,8 +175,8 @@ class Explorer:
             T_world_body=self.T_world_body.copy(), T_world_sensor=self.T_world_sensor.copy(),
             best_value=plan.best_value if plan else math.nan, plan_time_s=plan.plan_time_s if plan else 0.0,
             tree_nodes=plan.num_nodes if plan else 0, horizon=plan.horizon if plan else 0,
-            entropy=t.entropy(), average_entropy=t.average_entropy(), tsdf_cells=t.num_tsdf_cells,
-            seen_cells=t.num_seen_cells,
+            entropy=stats.entropy, average_entropy=stats.average_entropy, tsdf_cells=stats.tsdf_cells,
+            seen_cells=stats.seen_cells,
             coverage=self.coverage.coverage(t) if self.coverage is not None else math.nan,
             clearance_m=clearance)
 

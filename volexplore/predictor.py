@@ -104,15 +104,10 @@ class MeasurementPredictor:
         gain = np.concatenate([p[6] for p in parts])
         offsets = np.zeros(len(counts) + 1, dtype=np.int64)
         np.cumsum(counts, out=offsets[1:])
-        keys, prior, meas = [], [], []
-        for p in parts:
-            for v in range(len(p[5])):
-                c = p[5][v]
-                keys.append(p[2][v, :c])
-                prior.append(p[3][v, :c])
-                meas.append(p[4][v, :c])
-        return PredictedViews(depth, kind, offsets, np.concatenate(keys), np.concatenate(prior),
-                              np.concatenate(meas), gain)
+        # Row-major boolean masks keep each view's first count[v] entries, in view order.
+        filled = [np.arange(max_meas)[None, :] < p[5][:, None] for p in parts]
+        keys, prior, meas = (np.concatenate([p[i][m] for p, m in zip(parts, filled)]) for i in (2, 3, 4))
+        return PredictedViews(depth, kind, offsets, keys, prior, meas, gain)
 
     def known_free(self, points: np.ndarray, radius: float, body: np.ndarray | None = None) -> np.ndarray:
         """Whether the robot (a ball of ``radius``) may stand at each point (N, 3); see

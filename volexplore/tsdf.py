@@ -77,6 +77,16 @@ class MapView:
     voxel_size: float
 
 
+@dataclass(frozen=True)
+class MapStatistics:
+    """The map statistics of the paper's Fig. 5."""
+
+    tsdf_cells: int  #: voxels holding an SDF belief
+    seen_cells: int  #: voxels observed at all (seen free or TSDF)
+    entropy: float  #: sum over TSDF cells of 1/2 log(2 pi e sigma_i^2), nats (eq. 20)
+    average_entropy: float  #: entropy per TSDF cell, NaN for an empty map
+
+
 class GaussianTSDF:
     """Sparse voxel Gaussian TSDF with projective Kalman updates (eq. 6-11).
 
@@ -405,35 +415,38 @@ class GaussianTSDF:
         return pts[state == VoxelState.UNKNOWN]
 
     # --------------------------------------------------------------- statistics
-    def _states_and_precisions(self) -> tuple[np.ndarray, np.ndarray]:
+    def statistics(self) -> MapStatistics:
+        """All of the map statistics of Fig. 5 from one pass over the allocated voxels."""
         _, buf = self._active()
         r3 = self.block_resolution ** 3
         _, prec_buf, state_buf = self._buffers()
         flat = (buf[:, None] * r3 + np.arange(r3)[None, :]).reshape(-1)
-        return state_buf[flat], prec_buf[flat]
+        state = state_buf[flat]
+        is_tsdf = state == VoxelState.TSDF
+        prec = prec_buf[flat][is_tsdf].astype(np.float64)
+        # Differential entropy sum_i 1/2 log(2 pi e sigma_i^2) over the TSDF cells (eq. 20).
+        entropy = float(np.sum(0.5 * np.log(2.0 * math.pi * math.e / prec)))
+        n_tsdf = int(prec.size)
+        return MapStatistics(tsdf_cells=n_tsdf, seen_cells=int(np.count_nonzero(state != VoxelState.UNKNOWN)),
+                             entropy=entropy, average_entropy=entropy / n_tsdf if n_tsdf else math.nan)
 
     @property
     def num_tsdf_cells(self) -> int:
         """Voxels holding an SDF belief (|m_i| within the truncation band)."""
-        state, _ = self._states_and_precisions()
-        return int(np.count_nonzero(state == VoxelState.TSDF))
+        return self.statistics().tsdf_cells
 
     @property
     def num_seen_cells(self) -> int:
         """Voxels observed at all (seen free or TSDF): the explored volume in cells (Fig. 5)."""
-        state, _ = self._states_and_precisions()
-        return int(np.count_nonzero(state != VoxelState.UNKNOWN))
+        return self.statistics().seen_cells
 
     def entropy(self) -> float:
         """Differential entropy ``sum_i 1/2 log(2 pi e sigma_i^2)`` over the TSDF cells (eq. 20, Fig. 5)."""
-        state, precision = self._states_and_precisions()
-        prec = precision[state == VoxelState.TSDF].astype(np.float64)
-        return float(np.sum(0.5 * np.log(2.0 * math.pi * math.e / prec)))
+        return self.statistics().entropy
 
     def average_entropy(self) -> float:
         """Entropy per TSDF cell (Fig. 5, middle); NaN for an empty map."""
-        n = self.num_tsdf_cells
-        return self.entropy() / n if n else math.nan
+        return self.statistics().average_entropy
 
     # ------------------------------------------------------------------ outputs
     def extract_mesh(self) -> o3d.geometry.TriangleMesh:
