@@ -328,6 +328,8 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, keys, block_mode, blo
             py = (oy + ly) * voxel_size
             for lx in range(block_res):
                 idx = base + (lz * block_res + ly) * block_res + lx
+                if mode == IN_FRONT and state[idx] != UNKNOWN:
+                    continue  # already seen, in front of every surface: skip before transforming
                 px = (ox + lx) * voxel_size
                 xc = rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz + trans[0]
                 yc = rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz + trans[1]

@@ -284,12 +284,14 @@ class GaussianTSDF:
                                                              tiles, z_max)
         if keys.shape[0] == 0:
             return
-        # Balance the two halves of the parallel loop (static chunks): sort by mode, then deal
-        # the expensive (FULL) and cheap blocks alternately into the halves.
+        # Allocate in spatial order (neighbouring blocks get neighbouring slots, which the
+        # predictor's ray marching relies on for locality), then balance the two halves of
+        # the parallel loop (static chunks): sort by mode and deal the expensive (FULL) and
+        # cheap blocks alternately into the halves.
+        buf = self._allocate(keys)
         order = np.argsort(block_mode, kind="stable")
         order = np.concatenate([order[0::2], order[1::2]])
-        keys, block_mode, block_depth = keys[order], block_mode[order], block_depth[order]
-        buf = self._allocate(keys)
+        keys, block_mode, block_depth, buf = keys[order], block_mode[order], block_depth[order], buf[order]
         mean, precision, state = self._buffers()
         layer_lo, layer_hi = self.layer_bounds
         K.integrate_blocks(
