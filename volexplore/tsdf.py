@@ -427,7 +427,9 @@ class GaussianTSDF:
         is_tsdf = state == VoxelState.TSDF
         prec = prec_buf[flat][is_tsdf].astype(np.float64)
         # Differential entropy sum_i 1/2 log(2 pi e sigma_i^2) over the TSDF cells (eq. 20).
-        entropy = float(np.sum(0.5 * np.log(2.0 * math.pi * math.e / prec)))
+        # fsum is exactly rounded, so the total does not depend on the order of the blocks
+        # (Open3D's hash map hands them out in an order that may differ between runs).
+        entropy = math.fsum(0.5 * np.log(2.0 * math.pi * math.e / prec))
         n_tsdf = int(prec.size)
         return MapStatistics(tsdf_cells=n_tsdf, seen_cells=int(np.count_nonzero(state != VoxelState.UNKNOWN)),
                              entropy=entropy, average_entropy=entropy / n_tsdf if n_tsdf else math.nan)
