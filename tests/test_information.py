@@ -89,11 +89,11 @@ def test_tree_values_match_brute_force_and_bnb_finds_the_same_best(seed):
     first_child, next_sibling = tree_arrays(parent)
     expected = brute_force_values(parent, level, meas_sets, prior_of)
     values, best, visited = P.tree_values(parent, first_child, next_sibling, level, offsets, keys, prior,
-                                          meas, gain, int(level.max()), False)
+                                          meas, gain, int(level.max()), False, 8)
     assert visited == len(parent) - 1
     np.testing.assert_allclose(values, expected, rtol=1e-9, atol=1e-12)
     values_bb, best_bb, visited_bb = P.tree_values(parent, first_child, next_sibling, level, offsets, keys,
-                                                   prior, meas, gain, int(level.max()), True)
+                                                   prior, meas, gain, int(level.max()), True, 8)
     assert best_bb == best
     assert values_bb[best_bb] == values[best]
     assert visited_bb <= visited

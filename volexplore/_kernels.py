@@ -74,51 +74,48 @@ def associate(kind, params, img, u, v, xc, zc, noise_coeff, depth_jump):
     across it would put a surface in mid-air)."""
     h_img, w_img = img.shape
     c0 = min(int(u), w_img - 2)
+    r0 = 0
+    fv = 0.0
     if kind == PINHOLE:
         r0 = min(int(v), h_img - 2)
         fu = u - c0
         fv = v - r0
-        n_nb = 4
     else:
-        r0 = 0
         t0 = math.tan(params[0] + c0 * params[1])
         t1 = math.tan(params[0] + (c0 + 1) * params[1])
         fu = min(max((xc / zc - t0) / (t1 - t0), 0.0), 1.0)
-        fv = 0.0
-        n_nb = 2
-    wsum = 0.0
-    zsum = 0.0
-    wl2 = 0.0
-    dmin = np.inf
-    dmax = -np.inf
-    best_w = -1.0
-    best_d = 0.0
-    far = False
-    for k in range(n_nb):
-        dc = k & 1
-        dr = k >> 1
-        d = img[r0 + dr, c0 + dc]
-        wk = (fu if dc else 1.0 - fu) * (fv if dr else 1.0 - fv)
-        if wk <= 0.0:
-            continue
-        if d == np.inf:
-            far = True
-        elif d == d and d != -np.inf:
-            lam = noise_coeff * d * d  # lambda(z^2), eq. (5), (23)
-            wsum += wk
-            zsum += wk * d
-            wl2 += wk * wk * lam * lam
-            dmin = min(dmin, d)
-            dmax = max(dmax, d)
-            if wk > best_w:
-                best_w = wk
-                best_d = d
+    # The neighbours, unrolled: (r0, c0), (r0, c0 + 1), then the row below (camera only).
+    acc = (0.0, 0.0, 0.0, np.inf, -np.inf, -1.0, 0.0, False)
+    acc = _neighbour(acc, img[r0, c0], (1.0 - fu) * (1.0 - fv), noise_coeff)
+    acc = _neighbour(acc, img[r0, c0 + 1], fu * (1.0 - fv), noise_coeff)
+    if kind == PINHOLE:
+        acc = _neighbour(acc, img[r0 + 1, c0], (1.0 - fu) * fv, noise_coeff)
+        acc = _neighbour(acc, img[r0 + 1, c0 + 1], fu * fv, noise_coeff)
+    wsum, zsum, wl2, dmin, dmax, best_w, best_d, far = acc
     if wsum <= 0.0:
         return (FAR_ONLY if far else NO_MEASUREMENT), 0.0, 0.0
     if dmax - dmin > depth_jump:
         lam = noise_coeff * best_d * best_d
         return MEASURED, best_d, lam * lam
     return MEASURED, zsum / wsum, wl2 / (wsum * wsum)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _neighbour(acc, d, wk, noise_coeff):
+    """Fold one neighbouring ray (depth ``d``, interpolation weight ``wk``) into the
+    accumulators ``(wsum, zsum, wl2, dmin, dmax, best_w, best_d, far)`` of :func:`associate`."""
+    wsum, zsum, wl2, dmin, dmax, best_w, best_d, far = acc
+    if wk <= 0.0:
+        return acc
+    if d == np.inf:
+        return wsum, zsum, wl2, dmin, dmax, best_w, best_d, True
+    if d != d or d == -np.inf:
+        return acc
+    lam = noise_coeff * d * d  # lambda(z^2), eq. (5), (23)
+    if wk > best_w:
+        best_w = wk
+        best_d = d
+    return wsum + wk, zsum + wk * d, wl2 + wk * wk * lam * lam, min(dmin, d), max(dmax, d), best_w, best_d, far
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -71,90 +71,111 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block
     TSDF voxels around the first zero crossing of the mean), a frontier (the first
     unseen voxel at or beyond the minimum range: a surface with mean 0, Sec. V),
     or no return."""
+    planar = layer_z == layer_z  # the 2D slice: rays stay in their layer
     ix = int(round(ox / vs))
     iy = int(round(oy / vs))
-    iz = int(round(oz / vs)) if layer_z != layer_z else int(round(layer_z / vs))
+    iz = int(round(layer_z / vs)) if planar else int(round(oz / vs))
     sx = 1 if dx > 0 else -1
     sy = 1 if dy > 0 else -1
     sz = 1 if dz > 0 else -1
     inf = np.inf
     tdx = vs / abs(dx) if dx != 0 else inf
     tdy = vs / abs(dy) if dy != 0 else inf
-    tdz = vs / abs(dz) if dz != 0 else inf
+    tdz = vs / abs(dz) if dz != 0 and not planar else inf
     tmx = ((ix + 0.5 * sx) * vs - ox) / dx if dx != 0 else inf
     tmy = ((iy + 0.5 * sy) * vs - oy) / dy if dy != 0 else inf
-    tmz = ((iz + 0.5 * sz) * vs - oz) / dz if dz != 0 else inf
-    if layer_z == layer_z:
-        tmz = inf  # the 2D slice: rays stay in their layer
+    tmz = ((iz + 0.5 * sz) * vs - oz) / dz if dz != 0 and not planar else inf
+    sh = _shift(res)
+    m = res - 1
+    nx, ny, nz = table.shape
     sum_w = 0.0
     sum_wr = 0.0
     crossed = False
     z_cross = 0.0
     t = 0.0
+    cur_bx = np.int64(-(1 << 40))  # the block of the previous step, and its slot
+    cur_by = cur_bx
+    cur_bz = cur_bx
+    slot = np.int64(-1)
     while t <= max_t:
-        px = ix * vs
-        py = iy * vs
-        pz = iz * vs
-        # Outside the exploration bounds the ray still sees mapped surfaces (a floor at
-        # the lower bound has its band below it), but unseen space there is no frontier.
-        inside = _in_bounds(lo, hi, px, py, pz)
-        slot = block_slot(key_origin, table, res, ix, iy, iz)
-        if slot >= 0 and block_free[slot]:
-            # A block seen free throughout: nothing along the ray can change inside it,
-            # so jump to where the ray leaves the block.
+        bx = ix >> sh  # arithmetic shift: floor division by res
+        by = iy >> sh
+        bz = iz >> sh
+        if bx != cur_bx or by != cur_by or bz != cur_bz:
+            cur_bx, cur_by, cur_bz = bx, by, bz
+            tx = bx - key_origin[0]
+            ty = by - key_origin[1]
+            tz = bz - key_origin[2]
+            slot = -1
+            if 0 <= tx < nx and 0 <= ty < ny and 0 <= tz < nz:
+                slot = table[tx, ty, tz]
+            if slot >= 0 and block_free[slot]:
+                # A block seen free throughout: nothing along the ray can change inside it,
+                # so jump to where the ray leaves the block.
+                if crossed:
+                    return sum_wr / sum_w, SURFACE
+                sum_w = 0.0
+                sum_wr = 0.0
+                t_exit = np.inf
+                if dx != 0:
+                    t_exit = min(t_exit, (((ix & ~m) + (res if sx > 0 else 0) - 0.5) * vs - ox) / dx)
+                if dy != 0:
+                    t_exit = min(t_exit, (((iy & ~m) + (res if sy > 0 else 0) - 0.5) * vs - oy) / dy)
+                if dz != 0 and not planar:
+                    t_exit = min(t_exit, (((iz & ~m) + (res if sz > 0 else 0) - 0.5) * vs - oz) / dz)
+                t_new = t_exit + 1e-7
+                jx = int(round((ox + t_new * dx) / vs))
+                jy = int(round((oy + t_new * dy) / vs))
+                jz = iz if planar else int(round((oz + t_new * dz) / vs))
+                if t_new > t and ((jx ^ ix) | (jy ^ iy) | (jz ^ iz)) & ~m != 0:  # left the block
+                    t = t_new
+                    ix, iy, iz = jx, jy, jz
+                    tmx = ((ix + 0.5 * sx) * vs - ox) / dx if dx != 0 else inf
+                    tmy = ((iy + 0.5 * sy) * vs - oy) / dy if dy != 0 else inf
+                    if not planar:
+                        tmz = ((iz + 0.5 * sz) * vs - oz) / dz if dz != 0 else inf
+                    continue
+                # (rounding kept the ray in the block: walk it voxel by voxel)
+        st = UNKNOWN
+        idx = 0
+        if slot >= 0:
+            idx = ((slot * res + (iz & m)) * res + (iy & m)) * res + (ix & m)
+            st = state[idx]
+        if st == SEEN_FREE:
+            # The common case, free space: it ends a crossing's run and resets the sums.
             if crossed:
                 return sum_wr / sum_w, SURFACE
             sum_w = 0.0
             sum_wr = 0.0
-            m = res - 1
-            t_exit = np.inf
-            if dx != 0:
-                edge = ((ix & ~m) + (res if sx > 0 else 0) - 0.5) * vs
-                t_exit = min(t_exit, (edge - ox) / dx)
-            if dy != 0:
-                edge = ((iy & ~m) + (res if sy > 0 else 0) - 0.5) * vs
-                t_exit = min(t_exit, (edge - oy) / dy)
-            if dz != 0 and layer_z != layer_z:
-                edge = ((iz & ~m) + (res if sz > 0 else 0) - 0.5) * vs
-                t_exit = min(t_exit, (edge - oz) / dz)
-            t_new = t_exit + 1e-7
-            jx = int(round((ox + t_new * dx) / vs))
-            jy = int(round((oy + t_new * dy) / vs))
-            jz = int(round((oz + t_new * dz) / vs)) if layer_z != layer_z else iz
-            if t_new > t and ((jx ^ ix) | (jy ^ iy) | (jz ^ iz)) & ~m != 0:  # left the block
-                t = t_new
-                ix, iy, iz = jx, jy, jz
-                tmx = ((ix + 0.5 * sx) * vs - ox) / dx if dx != 0 else inf
-                tmy = ((iy + 0.5 * sy) * vs - oy) / dy if dy != 0 else inf
-                if layer_z != layer_z:
-                    tmz = ((iz + 0.5 * sz) * vs - oz) / dz if dz != 0 else inf
-                continue
-            # (rounding kept the ray in the block: take an ordinary voxel step)
-        zi = axz * (px - ox) + ayz * (py - oy) + azz * (pz - oz)  # e3^T R^T (x_i - p)
-        m = res - 1
-        idx = -1 if slot < 0 else ((slot * res + (iz & m)) * res + (iy & m)) * res + (ix & m)
-        st = UNKNOWN if idx < 0 else state[idx]
-        if st == TSDF:
-            if crossed and zi > z_cross + trunc_neg:
-                return sum_wr / sum_w, SURFACE
-            w = np.float64(precision[idx])
-            mu = np.float64(mean[idx])
-            sum_w += w
-            sum_wr += w * (mu + zi)  # eq. (13)
-            if mu <= 0.0 and not crossed:
-                crossed = True
-                z_cross = zi
         else:
-            if crossed:
-                return sum_wr / sum_w, SURFACE
-            sum_w = 0.0
-            sum_wr = 0.0
-            if st == UNKNOWN and not inside:
-                break
-            if st == UNKNOWN and zi >= min_range:
-                return zi, FRONTIER
-            # Unseen voxels closer than the minimum range cannot return anything (the
-            # sensor's blind zone): the ray looks through them.
+            px = ix * vs
+            py = iy * vs
+            pz = iz * vs
+            zi = axz * (px - ox) + ayz * (py - oy) + azz * (pz - oz)  # e3^T R^T (x_i - p)
+            if st == TSDF:
+                if crossed and zi > z_cross + trunc_neg:
+                    return sum_wr / sum_w, SURFACE
+                w = np.float64(precision[idx])
+                mu = np.float64(mean[idx])
+                sum_w += w
+                sum_wr += w * (mu + zi)  # eq. (13)
+                if mu <= 0.0 and not crossed:
+                    crossed = True
+                    z_cross = zi
+            else:
+                if crossed:
+                    return sum_wr / sum_w, SURFACE
+                sum_w = 0.0
+                sum_wr = 0.0
+                # Outside the exploration bounds the ray still sees mapped surfaces (a floor
+                # at the lower bound has its band below it), but unseen space there is no
+                # frontier and ends the ray.
+                if not _in_bounds(lo, hi, px, py, pz):
+                    break
+                if zi >= min_range:
+                    return zi, FRONTIER
+                # Unseen voxels closer than the minimum range cannot return anything (the
+                # sensor's blind zone): the ray looks through them.
         # Step to the next voxel along the ray.
         if tmx <= tmy and tmx <= tmz:
             t = tmx
@@ -173,162 +194,297 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block
     return np.nan, NO_RETURN
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def _hash_insert(keys, stamps, stamp, key):
-    """Insert ``key`` into a per-view open-addressing set; False if already present."""
-    mask = keys.shape[0] - 1
-    h = (key * 0x9E3779B97F4A7C15) >> 17
-    slot = h & mask
-    while True:
-        if stamps[slot] != stamp:
-            stamps[slot] = stamp
-            keys[slot] = key
-            return True
-        if keys[slot] == key:
-            return False
-        slot = (slot + 1) & mask
-
-
 @njit(cache=True, parallel=True, error_model="numpy")
-def predict_views(kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state,
-                  lo, hi, min_range, max_range, trunc_pos, trunc_neg, taper_eps, noise_coeff,
-                  depth_jump, prior_var_unknown, layer_z, max_meas):
-    """Predicted measurements of every view (Sec. III-B).
+def predict_depths(kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state,
+                   lo, hi, min_range, max_range, trunc_pos, trunc_neg, layer_z, block_lo, block_n, max_blocks):
+    """Predicted depth of every ray of every view (eq. 12-13, frontiers of Sec. V), and
+    the blocks that each view's truncation bands reach (other than blocks seen free
+    throughout, where nothing can be measured).
 
-    ``rays`` (R, 3) are the planning sensor's homogeneous rays, ``poses`` (P, 4, 4)
-    world-from-sensor.  For each view: the predicted depth of each ray (eq. 12-13),
-    then, for every voxel within the truncation band of a predicted return, the
-    projective association with the predicted depths (eq. 6-7) and its predicted
-    measurement precision ``1 / (w zeta^2)`` (eq. 14, taper of Sec. III-C).  Voxels
-    seen free carry no SDF value and gain nothing; unseen voxels get the
-    pseudo-prior variance ``prior_var_unknown`` (Sec. V).
+    ``rays`` (R, 3) are the planning sensor's homogeneous rays (z = 1), ``poses``
+    (P, 4, 4) world-from-sensor.  A ray with a return at depth ``d`` can update voxels
+    whose z-depth lies in ``[d - trunc_pos, d + trunc_neg]`` (the association band of
+    eq. 7); the blocks that this segment passes through, inside the exploration
+    bounds (block coordinates ``block_lo + [0, block_n)``), are listed per view as
+    linear indices into that box of blocks.
 
-    Returns ``depth (P, R)``, ``ret_kind (P, R)``, and per view ``count`` entries of
-    ``keys (P, max_meas)``, ``prior (P, max_meas)`` (variance), ``meas (P, max_meas)``
-    (precision), and ``gain (P,)``: the view's information on its own (eq. 21).
-    """
+    Returns ``depth (P, R)`` (NaN = no return), ``ret_kind (P, R)``, ``blocks (P, max_blocks)``
+    and ``num_blocks (P,)``."""
     n_views = poses.shape[0]
     n_rays = rays.shape[0]
     depth = np.full((n_views, n_rays), np.nan)
     ret_kind = np.zeros((n_views, n_rays), dtype=np.uint8)
-    keys_out = np.empty((n_views, max_meas), dtype=np.int64)  # filled up to count[v]
-    prior_out = np.empty((n_views, max_meas), dtype=np.float64)
-    meas_out = np.empty((n_views, max_meas), dtype=np.float64)
-    count = np.zeros(n_views, dtype=np.int64)
-    gain = np.zeros(n_views, dtype=np.float64)
-    cap = 1
-    while cap < 2 * max_meas:  # at most max_meas distinct keys: the table stays at most half full
-        cap *= 2
-    half_voxel = 0.5 * vs
-    if kind == PINHOLE:
-        img_w = int(params[4])
-        img_h = int(params[5])
-    else:
-        img_w = n_rays
-        img_h = 1
+    blocks = np.empty((n_views, max_blocks), dtype=np.int64)
+    num_blocks = np.zeros(n_views, dtype=np.int64)
     for v in prange(n_views):
-        count[v], gain[v] = _predict_one(
-            v, kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state, lo, hi,
-            min_range, max_range, trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
-            prior_var_unknown, layer_z, max_meas, cap, img_w, img_h, depth, ret_kind, keys_out, prior_out,
-            meas_out)
-    return depth, ret_kind, keys_out, prior_out, meas_out, count, gain
+        num_blocks[v] = _depths_one(v, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state,
+                                    lo, hi, min_range, max_range, trunc_pos, trunc_neg, layer_z, block_lo, block_n,
+                                    depth, ret_kind, blocks)
+    return depth, ret_kind, blocks, num_blocks
 
 
 @njit(cache=True, error_model="numpy")
-def _predict_one(v, kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state, lo, hi,
-                 min_range, max_range, trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
-                 prior_var_unknown, layer_z, max_meas, cap, img_w, img_h, depth, ret_kind, keys_out,
-                 prior_out, meas_out):
-    """View ``v`` of :func:`predict_views`; returns its measurement count and gain."""
+def _depths_one(v, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state, lo, hi, min_range,
+                max_range, trunc_pos, trunc_neg, layer_z, block_lo, block_n, depth, ret_kind, blocks):
+    """View ``v`` of :func:`predict_depths`; returns its number of blocks."""
     n_rays = rays.shape[0]
-    half_voxel = 0.5 * vs
     R = poses[v, :3, :3]
     ox, oy, oz = poses[v, 0, 3], poses[v, 1, 3], poses[v, 2, 3]
     axz, ayz, azz = R[0, 2], R[1, 2], R[2, 2]
+    sh = _shift(res)
+    stamp = np.zeros(block_n[0] * block_n[1] * block_n[2], dtype=np.bool_)
+    nx, ny, nz = table.shape
+    n_blocks = 0
+    layer_iz = 0 if layer_z != layer_z else int(round(layer_z / vs))
     for j in range(n_rays):
         dx = R[0, 0] * rays[j, 0] + R[0, 1] * rays[j, 1] + R[0, 2] * rays[j, 2]
         dy = R[1, 0] * rays[j, 0] + R[1, 1] * rays[j, 1] + R[1, 2] * rays[j, 2]
         dz = R[2, 0] * rays[j, 0] + R[2, 1] * rays[j, 1] + R[2, 2] * rays[j, 2]
         d, k = _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block_free, res, vs,
                             mean, precision, state, lo, hi, min_range, max_range, trunc_neg, layer_z)
-        if k != NO_RETURN and min_range <= d <= max_range:
-            depth[v, j] = d
-            ret_kind[v, j] = k
-    img = depth[v].reshape(img_h, img_w)
-    set_keys = np.empty(cap, dtype=np.int64)
-    set_stamps = np.zeros(cap, dtype=np.int32)
-    n = 0
-    g = 0.0
-    # World-to-sensor transform of this view.
-    for j in range(n_rays):
-        d = depth[v, j]
-        if d != d:
+        if k == NO_RETURN or not min_range <= d <= max_range:
             continue
-        # Walk the band (d - trunc_pos, d + trunc_neg] along ray j.
-        dx = R[0, 0] * rays[j, 0] + R[0, 1] * rays[j, 1] + R[0, 2] * rays[j, 2]
-        dy = R[1, 0] * rays[j, 0] + R[1, 1] * rays[j, 1] + R[1, 2] * rays[j, 2]
-        dz = R[2, 0] * rays[j, 0] + R[2, 1] * rays[j, 1] + R[2, 2] * rays[j, 2]
+        depth[v, j] = d
+        ret_kind[v, j] = k
+        # The blocks of the band segment, sampled a voxel apart.
         t0 = max(d - trunc_pos, 0.0)
         t1 = d + trunc_neg
-        step = 0.5 * vs / math.sqrt(dx * dx + dy * dy + dz * dz)
-        t = t0
-        last_key = np.int64(-1)
-        while t <= t1:
-            px = ox + t * dx
-            py = oy + t * dy
-            pz = oz + t * dz
-            t += step
-            ix = int(round(px / vs))
-            iy = int(round(py / vs))
-            iz = int(round(pz / vs)) if layer_z != layer_z else int(round(layer_z / vs))
-            if n >= max_meas:
-                break
-            key = voxel_key(ix, iy, iz)
-            if key == last_key:
-                continue  # the previous sample's voxel
-            last_key = key
-            if not _hash_insert(set_keys, set_stamps, 1, key):
+        step = vs / math.sqrt(dx * dx + dy * dy + dz * dz)
+        n_samples = int(math.ceil((t1 - t0) / step)) + 1
+        for s in range(n_samples):
+            t = min(t0 + s * step, t1)
+            bx = (int(round((ox + t * dx) / vs)) >> sh) - block_lo[0]
+            by = (int(round((oy + t * dy) / vs)) >> sh) - block_lo[1]
+            iz = int(round((oz + t * dz) / vs)) if layer_z != layer_z else layer_iz
+            bz = (iz >> sh) - block_lo[2]
+            if bx < 0 or by < 0 or bz < 0 or bx >= block_n[0] or by >= block_n[1] or bz >= block_n[2]:
                 continue
-            cx = ix * vs
+            b = (bx * block_n[1] + by) * block_n[2] + bz
+            if not stamp[b]:
+                stamp[b] = True
+                tx = bx + block_lo[0] - key_origin[0]
+                ty = by + block_lo[1] - key_origin[1]
+                tz = bz + block_lo[2] - key_origin[2]
+                if 0 <= tx < nx and 0 <= ty < ny and 0 <= tz < nz and table[tx, ty, tz] >= 0 \
+                        and block_free[table[tx, ty, tz]]:
+                    continue  # seen free throughout: nothing to measure there
+                blocks[v, n_blocks] = b
+                n_blocks += 1
+    return n_blocks
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def band_measurements(kind, params, poses, depth, img_h, img_w, blocks, num_blocks, out_offsets, block_lo, block_n,
+                      key_origin, table, res, vs, mean, precision, state, lo, hi, trunc_pos, trunc_neg, taper_eps,
+                      noise_coeff, depth_jump, prior_var_unknown, layer_z, keys_out, prior_out, meas_out):
+    """The predicted measurements of every view (eq. 14): each voxel of the view's
+    blocks is associated with the predicted depth image exactly as the real
+    integration associates it with a measured one (eq. 6-7, truncation band, taper of
+    Sec. III-C).  Voxels seen free carry no SDF value and gain nothing; unseen voxels
+    get the pseudo-prior variance ``prior_var_unknown`` (Sec. V).
+
+    View ``v`` writes from ``out_offsets[v]`` into ``keys_out`` (packed voxel index,
+    :func:`voxel_key`), ``prior_out`` (variance before the view) and ``meas_out``
+    (precision ``1 / (w zeta^2)``).  Returns per view the count written and the view's
+    information on its own (eq. 21)."""
+    n_views = poses.shape[0]
+    count = np.zeros(n_views, dtype=np.int64)
+    gain = np.zeros(n_views, dtype=np.float64)
+    for v in prange(n_views):
+        count[v], gain[v] = _band_one(v, kind, params, poses, depth, img_h, img_w, blocks, num_blocks, out_offsets,
+                                      block_lo, block_n, key_origin, table, res, vs, mean, precision, state, lo, hi,
+                                      trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump, prior_var_unknown,
+                                      layer_z, keys_out, prior_out, meas_out)
+    return count, gain
+
+
+@njit(cache=True, error_model="numpy")
+def _band_one(v, kind, params, poses, depth, img_h, img_w, blocks, num_blocks, out_offsets, block_lo, block_n,
+              key_origin, table, res, vs, mean, precision, state, lo, hi, trunc_pos, trunc_neg, taper_eps,
+              noise_coeff, depth_jump, prior_var_unknown, layer_z, keys_out, prior_out, meas_out):
+    """View ``v`` of :func:`band_measurements`."""
+    R = poses[v, :3, :3]
+    ox, oy, oz = poses[v, 0, 3], poses[v, 1, 3], poses[v, 2, 3]
+    img = depth[v].reshape(img_h, img_w)
+    half_voxel = 0.5 * vs if layer_z != layer_z else np.inf  # the slice's voxels are in the row's plane
+    n = out_offsets[v]
+    for bi in range(num_blocks[v]):
+        b = blocks[v, bi]
+        bz = b % block_n[2] + block_lo[2]
+        by = (b // block_n[2]) % block_n[1] + block_lo[1]
+        bx = b // (block_n[1] * block_n[2]) + block_lo[0]
+        tx = bx - key_origin[0]
+        ty = by - key_origin[1]
+        tz = bz - key_origin[2]
+        slot = -1
+        if 0 <= tx < table.shape[0] and 0 <= ty < table.shape[1] and 0 <= tz < table.shape[2]:
+            slot = table[tx, ty, tz]
+        # The block's voxels inside the bounds, per axis.
+        x_first, x_last = _axis_range(bx, res, vs, lo[0], hi[0])
+        y_first, y_last = _axis_range(by, res, vs, lo[1], hi[1])
+        z_first, z_last = _axis_range(bz, res, vs, lo[2], hi[2])
+        if layer_z == layer_z:  # the 2D slice: the block's voxels of the map's one layer
+            lz = int(round(layer_z / vs)) - bz * res
+            z_first, z_last = max(z_first, lz), min(z_last, lz + 1)
+        n = _band_block(kind, params, R, ox, oy, oz, img, half_voxel, bx, by, bz, slot, res, vs, x_first, x_last,
+                        y_first, y_last, z_first, z_last, precision, state, trunc_pos, trunc_neg, taper_eps,
+                        noise_coeff, depth_jump, prior_var_unknown, keys_out, prior_out, meas_out, n)
+    # The view's own information, eq. (21) for one step, summed over its measurements.
+    g = 0.0
+    for e in range(out_offsets[v], n):
+        g += 0.5 * math.log1p(prior_out[e] * meas_out[e])
+    return n - out_offsets[v], g
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def compact(starts, counts, keys, prior, meas):
+    """Copy each view's ``counts[v]`` entries from ``starts[v]`` into contiguous arrays, in view order."""
+    n_views = counts.shape[0]
+    offsets = np.zeros(n_views + 1, dtype=np.int64)
+    for v in range(n_views):
+        offsets[v + 1] = offsets[v] + counts[v]
+    out_keys = np.empty(offsets[n_views], dtype=np.int64)
+    out_prior = np.empty(offsets[n_views], dtype=np.float64)
+    out_meas = np.empty(offsets[n_views], dtype=np.float64)
+    for v in prange(n_views):
+        s = starts[v]
+        o = offsets[v]
+        out_keys[o:o + counts[v]] = keys[s:s + counts[v]]
+        out_prior[o:o + counts[v]] = prior[s:s + counts[v]]
+        out_meas[o:o + counts[v]] = meas[s:s + counts[v]]
+    return out_keys, out_prior, out_meas
+
+
+@njit(cache=True, error_model="numpy")
+def _band_block(kind, params, R, ox, oy, oz, img, half_voxel, bx, by, bz, slot, res, vs, x0, x1, y0, y1, z0, z1,
+               precision, state, trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump, prior_var_unknown,
+               keys_out, prior_out, meas_out, n):
+    """The voxels ``[x0, x1) x [y0, y1) x [z0, z1)`` (local indices) of block ``(bx, by, bz)``
+    of :func:`_band_one`; writes from ``n`` and returns the new end.  The depth bounds
+    over the block's image footprint decide most voxels from their z-depth alone."""
+    if x0 >= x1 or y0 >= y1 or z0 >= z1:
+        return n
+    dmin, dmax = _footprint_depths(kind, params, R, ox, oy, oz, img, bx * res + x0, by * res + y0,
+                                   bz * res + z0, x1 - x0, y1 - y0, z1 - z0, vs)
+    if dmax == -np.inf:
+        return n  # no ray around the block returned
+    near_limit = max(dmin - trunc_pos, 1e-9)
+    far_limit = dmax + trunc_neg
+    step_z = R[0, 2] * vs  # a voxel's z-depth grows by this along the x axis
+    for lz in range(z0, z1):
+        iz = bz * res + lz
+        cz = iz * vs
+        for ly in range(y0, y1):
+            iy = by * res + ly
             cy = iy * vs
-            cz = iz * vs
-            if not _in_bounds(lo, hi, cx, cy, cz):
-                continue
-            idx = lookup(key_origin, table, res, ix, iy, iz)
-            st = UNKNOWN if idx < 0 else state[idx]
-            if st == SEEN_FREE:
-                continue
-            # Projective association with the predicted depths (eq. 6-7).
-            qx = cx - ox
-            qy = cy - oy
-            qz = cz - oz
-            xc = R[0, 0] * qx + R[1, 0] * qy + R[2, 0] * qz
-            yc = R[0, 1] * qx + R[1, 1] * qy + R[2, 1] * qz
-            zc = R[0, 2] * qx + R[1, 2] * qy + R[2, 2] * qz
-            u, vv, ok = _project(kind, params, xc, yc, zc, half_voxel if layer_z != layer_z else np.inf)
-            if not ok:
-                continue
-            status, zhat, zeta2 = associate(kind, params, img, u, vv, xc, zc, noise_coeff, depth_jump)
-            if status != MEASURED:
-                continue
-            hk = zhat - zc
-            if hk > trunc_pos or hk <= -trunc_neg:
-                continue
-            zeta2 = tapered(zeta2, hk, trunc_neg, taper_eps)
-            prior = prior_var_unknown if st == UNKNOWN else 1.0 / np.float64(precision[idx])
-            p = 1.0 / zeta2
-            keys_out[v, n] = key
-            prior_out[v, n] = prior
-            meas_out[v, n] = p
-            g += 0.5 * math.log1p(prior * p)  # eq. (21) for one step
-            n += 1
-    return n, g
+            # z-depth is linear along the row: only voxels with near_limit <= z < far_limit
+            # can be in the band of a ray of the footprint (a voxel of slack each side).
+            z_row = R[0, 2] * (bx * res * vs - ox) + R[1, 2] * (cy - oy) + R[2, 2] * (cz - oz)
+            l0, l1 = x0, x1
+            if step_z > 0.0:
+                l0 = max(l0, int(math.floor((near_limit - z_row) / step_z)))
+                l1 = min(l1, int(math.ceil((far_limit - z_row) / step_z)) + 1)
+            elif step_z < 0.0:
+                l0 = max(l0, int(math.floor((far_limit - z_row) / step_z)))
+                l1 = min(l1, int(math.ceil((near_limit - z_row) / step_z)) + 1)
+            for lx in range(l0, l1):
+                ix = bx * res + lx
+                idx = -1 if slot < 0 else ((slot * res + lz) * res + ly) * res + lx
+                st = UNKNOWN if idx < 0 else state[idx]
+                if st == SEEN_FREE:
+                    continue
+                qx = ix * vs - ox
+                qy = cy - oy
+                qz = cz - oz
+                zc = R[0, 2] * qx + R[1, 2] * qy + R[2, 2] * qz
+                if zc < near_limit or zc >= far_limit:
+                    continue
+                xc = R[0, 0] * qx + R[1, 0] * qy + R[2, 0] * qz
+                yc = R[0, 1] * qx + R[1, 1] * qy + R[2, 1] * qz
+                u, vv, ok = _project(kind, params, xc, yc, zc, half_voxel)
+                if not ok:
+                    continue
+                status, zhat, zeta2 = associate(kind, params, img, u, vv, xc, zc, noise_coeff, depth_jump)
+                if status != MEASURED:
+                    continue
+                hk = zhat - zc
+                if hk > trunc_pos or hk <= -trunc_neg:
+                    continue
+                keys_out[n] = voxel_key(ix, iy, iz)
+                prior_out[n] = prior_var_unknown if st == UNKNOWN else 1.0 / np.float64(precision[idx])
+                meas_out[n] = 1.0 / tapered(zeta2, hk, trunc_neg, taper_eps)
+                n += 1
+    return n
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _axis_range(b, res, vs, lo, hi):
+    """The local indices ``[first, last)`` of block coordinate ``b``'s voxels whose
+    centres lie in ``[lo, hi]`` along one axis."""
+    first = res
+    last = 0
+    for l in range(res):
+        c = (b * res + l) * vs
+        if lo <= c <= hi:
+            first = min(first, l)
+            last = l + 1
+    return first, max(first, last)
+
+
+@njit(cache=True, error_model="numpy")
+def _footprint_depths(kind, params, R, ox, oy, oz, img, ix0, iy0, iz0, nx, ny, nz, vs):
+    """Nearest and farthest valid depth of ``img`` over the image footprint of the box
+    of voxels ``[ix0, ix0 + nx) x [iy0, iy0 + ny) x [iz0, iz0 + nz)`` (its eight corners,
+    padded by half a voxel), for a view at ``(R, o)``; ``(inf, -inf)`` when no ray
+    around it returned.  Every pixel that the association of one of its voxels can
+    weigh lies in the footprint."""
+    h, w = img.shape
+    umin = np.inf
+    umax = -np.inf
+    vmin = np.inf
+    vmax = -np.inf
+    straddles = False
+    for corner in range(8):
+        qx = (ix0 - 0.5 + (nx if corner & 1 else 0)) * vs - ox
+        qy = (iy0 - 0.5 + (ny if corner & 2 else 0)) * vs - oy
+        qz = (iz0 - 0.5 + (nz if corner & 4 else 0)) * vs - oz
+        xc = R[0, 0] * qx + R[1, 0] * qy + R[2, 0] * qz
+        yc = R[0, 1] * qx + R[1, 1] * qy + R[2, 1] * qz
+        zc = R[0, 2] * qx + R[1, 2] * qy + R[2, 2] * qz
+        if zc <= 1e-6:
+            straddles = True
+            break
+        if kind == PINHOLE:
+            u = params[0] * xc / zc + params[2]
+            v = params[1] * yc / zc + params[3]
+        else:
+            u = (math.atan2(xc, zc) - params[0]) / params[1]
+            v = 0.0
+        umin = min(umin, u)
+        umax = max(umax, u)
+        vmin = min(vmin, v)
+        vmax = max(vmax, v)
+    if straddles:  # the footprint is unbounded: take the whole image
+        c0, c1, r0, r1 = 0, w - 1, 0, h - 1
+    else:
+        c0 = max(0, int(math.floor(umin)))
+        c1 = min(w - 1, int(math.ceil(umax)))
+        r0 = max(0, int(math.floor(vmin)))
+        r1 = min(h - 1, int(math.ceil(vmax)))
+    dmin = np.inf
+    dmax = -np.inf
+    for r in range(r0, r1 + 1):
+        for c in range(c0, c1 + 1):
+            d = img[r, c]
+            if d == d:
+                dmin = min(dmin, d)
+                dmax = max(dmax, d)
+    return dmin, dmax
 
 
 @njit(cache=True, error_model="numpy")
 def tree_values(parent, first_child, next_sibling, level, offsets, keys, prior, meas, gain,
-                max_level, branch_and_bound):
+                max_level, branch_and_bound, res):
     """Path information V of eq. (22) for every node of a tree of views, by depth-first
     search with the variance recursion along each path.
 
@@ -356,16 +512,11 @@ def tree_values(parent, first_child, next_sibling, level, offsets, keys, prior, 
     for l in range(max_level - 1, -1, -1):
         remaining[l] = remaining[l + 1] + level_best[l + 1]
     total = offsets[n_nodes]
-    cap = 1
-    while cap < 2 * total + 2:
-        cap *= 2
-    hkeys = np.empty(cap, dtype=np.int64)
-    hused = np.zeros(cap, dtype=np.bool_)
-    hval = np.zeros(cap, dtype=np.float64)
+    cell = _accumulator_cells(keys[:total], res)
+    hval = np.zeros(cell.max() + 1 if total else 1, dtype=np.float64)  # predicted precision so far
     undo_slot = np.empty(total + 1, dtype=np.int64)
     undo_val = np.empty(total + 1, dtype=np.float64)
     undo_top = 0
-    mask = cap - 1
     best = -np.inf
     best_node = -1
     visited = 0
@@ -388,14 +539,7 @@ def tree_values(parent, first_child, next_sibling, level, offsets, keys, prior, 
         undo_mark[n] = undo_top
         v = values[parent[n]]
         for e in range(offsets[n], offsets[n + 1]):
-            key = keys[e]
-            slot = ((key * 0x9E3779B97F4A7C15) >> 17) & mask
-            while hused[slot] and hkeys[slot] != key:
-                slot = (slot + 1) & mask
-            if not hused[slot]:
-                hused[slot] = True
-                hkeys[slot] = key
-                hval[slot] = 0.0
+            slot = cell[e]
             acc = hval[slot]
             s = prior[e]
             v += 0.5 * math.log1p(s * meas[e] / (1.0 + s * acc))
@@ -414,6 +558,57 @@ def tree_values(parent, first_child, next_sibling, level, offsets, keys, prior, 
             continue  # no descendant can beat the best path found so far
         sp = _push_children(n, first_child, next_sibling, stack_node, stack_phase, sp)
     return values, best_node, visited
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _block_of(key, sh):
+    """The block part of a packed voxel key (its voxel index shifted right by ``sh``)."""
+    m21 = (1 << 21) - 1
+    return ((((key >> 42) & m21) >> sh) << 42) | ((((key >> 21) & m21) >> sh) << 21) | ((key & m21) >> sh)
+
+
+@njit(cache=True, error_model="numpy")
+def _accumulator_cells(keys, res):
+    """A dense accumulator index for every measurement's voxel key: blocks get
+    consecutive ids as they first appear (one small hash over blocks; measurements
+    come block by block, so the last block is usually the one), and a voxel's cell is
+    ``block id * res^3 + its offset in the block``."""
+    sh = _shift(res)
+    m = res - 1
+    n = keys.shape[0]
+    runs = 1  # block changes along the list: an upper bound on the distinct blocks
+    for e in range(1, n):
+        if _block_of(keys[e], sh) != _block_of(keys[e - 1], sh):
+            runs += 1
+    cap = 1
+    while cap < 2 * runs:
+        cap *= 2
+    mask = cap - 1
+    bkeys = np.empty(cap, dtype=np.int64)
+    bids = np.full(cap, -1, dtype=np.int64)
+    cell = np.empty(n, dtype=np.int64)
+    n_ids = 0
+    last_block = np.int64(-1)
+    last_id = 0
+    m21 = (1 << 21) - 1
+    for e in range(n):
+        k = keys[e]
+        ux = (k >> 42) & m21
+        uy = (k >> 21) & m21
+        uz = k & m21
+        block = _block_of(k, sh)
+        if block != last_block:
+            slot = ((block * 0x9E3779B97F4A7C15) >> 17) & mask
+            while bids[slot] >= 0 and bkeys[slot] != block:
+                slot = (slot + 1) & mask
+            if bids[slot] < 0:
+                bkeys[slot] = block
+                bids[slot] = n_ids
+                n_ids += 1
+            last_block = block
+            last_id = bids[slot]
+        cell[e] = (last_id << (3 * sh)) | (((uz & m) * res + (uy & m)) * res + (ux & m))
+    return cell
 
 
 @njit(cache=True, inline="always", error_model="numpy")

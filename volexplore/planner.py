@@ -205,4 +205,5 @@ class TreePlanner:
         cat = (lambda parts, dt: np.concatenate(parts) if parts else np.zeros(0, dtype=dt))
         return P.tree_values(parent_a, first_child, next_sibling, np.asarray(level, dtype=np.int64), off,
                              cat(keys, np.int64), cat(prior, np.float64), cat(meas, np.float64),
-                             np.concatenate(gain), max_level, self.config.branch_and_bound)
+                             np.concatenate(gain), max_level, self.config.branch_and_bound,
+                             self.predictor.tsdf.block_resolution)

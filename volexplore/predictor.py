@@ -19,6 +19,7 @@ import numpy as np
 from . import _predict as P
 from .errors import InputError
 from .sensors import PinholeCamera, RowSensor, Sensor
+from ._kernels import PINHOLE
 from .tsdf import GaussianTSDF, MapView, _sensor_params
 
 
@@ -57,7 +58,7 @@ class MeasurementPredictor:
     """
 
     def __init__(self, tsdf: GaussianTSDF, sensor: Sensor, sigma0: float,
-                 bounds: tuple[np.ndarray, np.ndarray], chunk: int = 32) -> None:
+                 bounds: tuple[np.ndarray, np.ndarray], chunk: int = 128) -> None:
         if not (math.isfinite(sigma0) and sigma0 > 0):
             raise InputError(f"sigma0 must be a finite number > 0, got {sigma0!r}")
         self.tsdf = tsdf
@@ -68,10 +69,17 @@ class MeasurementPredictor:
         self.chunk = chunk
         self.kind, self.params = _sensor_params(sensor)
         self.rays = np.ascontiguousarray(sensor.ray_directions().reshape(-1, 3), dtype=np.float64)
+        # The box of blocks covering the bounds: the band measurements live there.
+        res, vs = tsdf.block_resolution, tsdf.voxel_size
+        self.block_lo = np.floor(np.floor(self.lo / vs) / res).astype(np.int64)
+        self.block_n = np.floor(np.ceil(self.hi / vs) / res).astype(np.int64) - self.block_lo + 1
+        # Blocks per view are bounded by the band samples (one per voxel along each ray).
         band = tsdf.trunc_pos + tsdf.trunc_neg
-        # Measurements per ray are bounded by the band walk's samples (half-voxel steps).
-        self.max_per_ray = int(math.ceil(band / (0.5 * tsdf.voxel_size) * 1.0)) + 2
+        samples = int(math.ceil(band * np.linalg.norm(self.rays, axis=1).max() / vs)) + 2
+        self.max_blocks = int(min(np.prod(self.block_n), len(self.rays) * samples))
+        self.voxels_per_block = res ** 2 if tsdf.slice_height is not None else res ** 3
         self._view: MapView | None = None
+        self._work = (np.empty(0, np.int64), np.empty(0), np.empty(0))
 
     def refresh(self) -> None:
         """Take a new snapshot of the map (call after every integration)."""
@@ -81,33 +89,39 @@ class MeasurementPredictor:
         """Predicted measurements of views from ``poses`` (V, 4, 4) world-from-sensor."""
         if self._view is None:
             self.refresh()
-        view = self._view
         poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 4, 4)
-        t = self.tsdf
-        layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
-        max_meas = self.rays.shape[0] * self.max_per_ray
-        parts = []
-        for start in range(0, len(poses), self.chunk):
-            parts.append(P.predict_views(
-                self.kind, self.params, self.rays, poses[start:start + self.chunk], view.key_origin, view.table,
-                view.block_free,
-                view.block_resolution, view.voxel_size, view.mean, view.precision, view.state,
-                self.lo, self.hi, self.sensor.min_range, self.sensor.max_range, t.trunc_pos, t.trunc_neg,
-                t.taper_eps, float(self.sensor.noise_coeff), t.depth_jump, self.sigma0 ** 2, layer_z, max_meas))
+        parts = [self._predict_chunk(poses[start:start + self.chunk]) for start in range(0, len(poses), self.chunk)]
         if not parts:
             empty = np.zeros(0)
             return PredictedViews(np.zeros((0, len(self.rays))), np.zeros((0, len(self.rays)), np.uint8),
                                   np.zeros(1, np.int64), empty.astype(np.int64), empty, empty, empty)
-        depth = np.concatenate([p[0] for p in parts])
-        kind = np.concatenate([p[1] for p in parts])
-        counts = np.concatenate([p[5] for p in parts])
-        gain = np.concatenate([p[6] for p in parts])
+        depth, kind, keys, prior, meas, counts, gain = (np.concatenate([p[i] for p in parts]) for i in range(7))
         offsets = np.zeros(len(counts) + 1, dtype=np.int64)
         np.cumsum(counts, out=offsets[1:])
-        # Row-major boolean masks keep each view's first count[v] entries, in view order.
-        filled = [np.arange(max_meas)[None, :] < p[5][:, None] for p in parts]
-        keys, prior, meas = (np.concatenate([p[i][m] for p, m in zip(parts, filled)]) for i in (2, 3, 4))
         return PredictedViews(depth, kind, offsets, keys, prior, meas, gain)
+
+    def _predict_chunk(self, poses: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Depths (eq. 12-13), then the band measurements (eq. 14) of a batch of views."""
+        view, t = self._view, self.tsdf
+        layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
+        depth, kind, blocks, num_blocks = P.predict_depths(
+            self.kind, self.params, self.rays, poses, view.key_origin, view.table, view.block_free,
+            view.block_resolution, view.voxel_size, view.mean, view.precision, view.state, self.lo, self.hi,
+            self.sensor.min_range, self.sensor.max_range, t.trunc_pos, t.trunc_neg, layer_z, self.block_lo,
+            self.block_n, self.max_blocks)
+        # Each view may write at most every voxel of its blocks.
+        bound = np.zeros(len(poses) + 1, dtype=np.int64)
+        np.cumsum(num_blocks * self.voxels_per_block, out=bound[1:])
+        if len(self._work[0]) < bound[-1]:  # a workspace reused across calls (no page faults)
+            self._work = tuple(np.empty(int(bound[-1] * 1.25), dtype=d) for d in (np.int64, np.float64, np.float64))
+        keys, prior, meas = self._work
+        img_h, img_w = (int(self.params[5]), int(self.params[4])) if self.kind == PINHOLE else (1, len(self.rays))
+        counts, gain = P.band_measurements(
+            self.kind, self.params, poses, depth, img_h, img_w, blocks, num_blocks, bound, self.block_lo,
+            self.block_n, view.key_origin, view.table, view.block_resolution, view.voxel_size, view.mean,
+            view.precision, view.state, self.lo, self.hi, t.trunc_pos, t.trunc_neg, t.taper_eps,
+            float(self.sensor.noise_coeff), t.depth_jump, self.sigma0 ** 2, layer_z, keys, prior, meas)
+        return (depth, kind) + P.compact(bound, counts, keys, prior, meas) + (counts, gain)
 
     def known_free(self, points: np.ndarray, radius: float, body: np.ndarray | None = None) -> np.ndarray:
         """Whether the robot (a ball of ``radius``) may stand at each point (N, 3); see
