@@ -166,3 +166,22 @@ def test_overlap_pruning_keeps_one_node_per_pose_cell():
     plan = ex.planner.plan(ex.T_world_body)
     keys = ex.planner._pose_keys(plan.node_poses)
     assert len(set(keys)) == len(keys)
+
+
+
+def test_strict_clearance_keeps_the_radius_between_voxel_centres():
+    """A wall at z = 2.01 (noise-free views): with the strict check no admissible position
+    is nearer to it than the robot radius; the plain rule of Sec. VI, judged at voxel
+    centres, admits positions up to about half a voxel nearer."""
+    tsdf, _ = wall_map(2.01)
+    z = np.arange(1.5, 1.95, 0.001)
+    pts = np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=1)
+    for strict in (True, False):
+        pred = MeasurementPredictor(tsdf, vx.RowSensor(10, 60.0), sigma0=1.0, bounds=BOUNDS, strict_clearance=strict)
+        ok = pred.known_free(pts, 0.2)
+        assert ok[:100].all()  # 0.3 m and more from the wall: known free
+        clearance = (2.01 - z[ok]).min()
+        if strict:
+            assert clearance >= 0.2 - 1e-9
+        else:
+            assert 0.2 - 0.5 * 0.05 <= clearance < 0.2

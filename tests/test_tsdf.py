@@ -279,3 +279,33 @@ def test_rep117_far_rays_clear_free_space_and_close_rays_say_nothing():
     _, _, state = tsdf.query(np.vstack([left, middle, right]))
     assert list(state) == [VoxelState.SEEN_FREE, VoxelState.SEEN_FREE, VoxelState.UNKNOWN,
                            VoxelState.UNKNOWN, VoxelState.SEEN_FREE, VoxelState.TSDF]
+
+
+@pytest.mark.parametrize("planar", [False, True])
+def test_frontiers_are_unseen_voxels_next_to_seen_free_ones(planar):
+    """Sec. V frontiers against a brute-force scan of every seen-free voxel's face neighbours."""
+    if planar:
+        sensor = vx.RowSensor(61, 58.0, min_range=0.3, max_range=2.0)
+        tsdf = vx.GaussianTSDF(0.05, trunc_pos=0.3, slice_height=0.5)
+        depth = np.full(sensor.shape, np.inf, np.float32)
+        depth[20:30] = 1.2
+        T = T_BODY_CAMERA.copy()
+        T[2, 3] = 0.5
+    else:
+        sensor = vx.PinholeCamera.from_fov(32, 24, 58.0, min_range=0.3, max_range=2.0)
+        tsdf = vx.GaussianTSDF(0.05, trunc_pos=0.3)
+        depth = np.full(sensor.shape, np.inf, np.float32)
+        depth[:, :12] = 1.2
+        T = np.eye(4)
+    tsdf.integrate(depth, sensor, T)
+    lo, hi = np.full(3, -1.0), np.array([1.0, 1.0, 1.5])
+    found = tsdf.frontiers(lo, hi)
+    centres, _, _, _ = tsdf.voxels(VoxelState.SEEN_FREE)
+    idx = np.round(centres / tsdf.voxel_size).astype(np.int64)
+    steps = [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0)] + ([] if planar else [(0, 0, 1), (0, 0, -1)])
+    cand = np.unique((idx[:, None, :] + np.array(steps)[None]).reshape(-1, 3), axis=0) * tsdf.voxel_size
+    cand = cand[np.all((cand >= lo) & (cand <= hi), axis=1)]
+    expected = cand[tsdf.query(cand)[2] == VoxelState.UNKNOWN]
+    assert len(expected) > 20
+    key = lambda p: set(map(tuple, np.round(p / tsdf.voxel_size).astype(np.int64)))
+    assert key(found) == key(expected) and len(found) == len(expected)

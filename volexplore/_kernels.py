@@ -172,6 +172,54 @@ def _tile_row(depth2d, free_range, ti, tmin, tmax, tall):
                 tall[ti, tj] = False
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def box_footprint(kind, params, rot, trans, x0, y0, z0, sx, sy, sz, w, h):
+    """The image footprint of the axis-aligned box ``[x0, x0 + sx] x [y0, y0 + sy] x
+    [z0, z0 + sz]`` (world frame; ``rot``/``trans`` map world points into the sensor
+    frame) in a ``w x h`` image: the pixel rectangle ``[c0, c1] x [r0, r1]`` spanned by
+    its corners (clipped; the whole image when the box straddles the image plane),
+    whether it lies wholly inside the image, whether it straddles the image plane, and
+    the box's ranges of sensor-frame z and y."""
+    umin = np.inf
+    umax = -np.inf
+    vmin = np.inf
+    vmax = -np.inf
+    zmin = np.inf
+    zmax = -np.inf
+    ymin = np.inf
+    ymax = -np.inf
+    behind = False
+    for corner in range(8):
+        px = x0 + (sx if corner & 1 else 0.0)
+        py = y0 + (sy if corner & 2 else 0.0)
+        pz = z0 + (sz if corner & 4 else 0.0)
+        xc = rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz + trans[0]
+        yc = rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz + trans[1]
+        zc = rot[2, 0] * px + rot[2, 1] * py + rot[2, 2] * pz + trans[2]
+        zmin = min(zmin, zc)
+        zmax = max(zmax, zc)
+        ymin = min(ymin, yc)
+        ymax = max(ymax, yc)
+        if zc <= 1e-6:
+            behind = True
+            continue
+        if kind == PINHOLE:
+            u = params[0] * xc / zc + params[2]
+            v = params[1] * yc / zc + params[3]
+        else:
+            u = (math.atan2(xc, zc) - params[0]) / params[1]
+            v = 0.0
+        umin = min(umin, u)
+        umax = max(umax, u)
+        vmin = min(vmin, v)
+        vmax = max(vmax, v)
+    if behind:
+        return 0, w - 1, 0, h - 1, False, True, zmin, zmax, ymin, ymax
+    inside = umin >= 0.0 and umax <= w - 1.0 and vmin >= 0.0 and vmax <= h - 1.0
+    return (max(0, int(math.floor(umin))), min(w - 1, int(math.ceil(umax))), max(0, int(math.floor(vmin))),
+            min(h - 1, int(math.ceil(vmax))), inside, False, zmin, zmax, ymin, ymax)
+
+
 @njit(cache=True, error_model="numpy")
 def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo, key_hi,
                      block_size, trunc_pos, trunc_neg, layer_lo, layer_hi, voxel_size):
@@ -201,53 +249,15 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
                 hi_z_world = bz * block_size + block_size - half_voxel
                 if hi_z_world < layer_lo or lo_z_world > layer_hi:
                     continue
-                umin = np.inf
-                umax = -np.inf
-                vmin = np.inf
-                vmax = -np.inf
-                zmin = np.inf
-                zmax = -np.inf
-                ymin = np.inf
-                ymax = -np.inf
-                behind = False
-                for corner in range(8):
-                    px = bx * block_size - half_voxel + (block_size if corner & 1 else 0.0)
-                    py = by * block_size - half_voxel + (block_size if corner & 2 else 0.0)
-                    pz = bz * block_size - half_voxel + (block_size if corner & 4 else 0.0)
-                    xc = rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz + trans[0]
-                    yc = rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz + trans[1]
-                    zc = rot[2, 0] * px + rot[2, 1] * py + rot[2, 2] * pz + trans[2]
-                    zmin = min(zmin, zc)
-                    zmax = max(zmax, zc)
-                    ymin = min(ymin, yc)
-                    ymax = max(ymax, yc)
-                    if zc <= 1e-6:
-                        behind = True
-                        continue
-                    if kind == PINHOLE:
-                        u = params[0] * xc / zc + params[2]
-                        v = params[1] * yc / zc + params[3]
-                    else:
-                        u = (math.atan2(xc, zc) - params[0]) / params[1]
-                        v = 0.0
-                    umin = min(umin, u)
-                    umax = max(umax, u)
-                    vmin = min(vmin, v)
-                    vmax = max(vmax, v)
+                (c0, c1, r0, r1, inside, behind, zmin, zmax, ymin, ymax) = box_footprint(
+                    kind, params, rot, trans, bx * block_size - half_voxel, by * block_size - half_voxel,
+                    bz * block_size - half_voxel, block_size, block_size, block_size, w, h)
                 if kind == ROW and (ymin > half_voxel or ymax < -half_voxel):
                     continue
                 if zmax <= 0.0:
                     continue  # entirely behind the sensor
-                if behind:
-                    # The block straddles the image plane: its footprint is unbounded.
-                    c0, c1, r0, r1 = 0, w - 1, 0, h - 1
-                else:
-                    c0 = max(0, int(math.floor(umin)))
-                    c1 = min(w - 1, int(math.ceil(umax)))
-                    r0 = max(0, int(math.floor(vmin)))
-                    r1 = min(h - 1, int(math.ceil(vmax)))
-                    if c0 > c1 or r0 > r1:
-                        continue
+                if c0 > c1 or r0 > r1:
+                    continue
                 # Nearest and farthest surface over the footprint (tiles are conservative).
                 dmax = -np.inf
                 dmin = np.inf
@@ -261,7 +271,6 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
                     continue
                 if zmin > dmax + trunc_neg:
                     continue
-                inside = (not behind) and umin >= 0.0 and umax <= w - 1.0 and vmin >= 0.0 and vmax <= h - 1.0
                 if zmax + trunc_pos < dmin:
                     # In front of every surface over its footprint: only seen-free marking.
                     wholly = (kind == PINHOLE and inside and valid and layer_lo == -np.inf

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ._kernels import MEASURED, PINHOLE, SEEN_FREE, TSDF, UNKNOWN, _project, associate, tapered
+from ._kernels import MEASURED, PINHOLE, SEEN_FREE, TSDF, UNKNOWN, _project, associate, box_footprint, tapered
 
 NO_RETURN = 0
 SURFACE = 1
@@ -305,6 +305,10 @@ def _band_one(v, kind, params, poses, depth, img_h, img_w, blocks, num_blocks, o
     """View ``v`` of :func:`band_measurements`."""
     R = poses[v, :3, :3]
     ox, oy, oz = poses[v, 0, 3], poses[v, 1, 3], poses[v, 2, 3]
+    rot = np.ascontiguousarray(R.T)  # world to sensor: rot @ x + trans
+    trans = np.empty(3)
+    for i in range(3):
+        trans[i] = -(rot[i, 0] * ox + rot[i, 1] * oy + rot[i, 2] * oz)
     img = depth[v].reshape(img_h, img_w)
     half_voxel = 0.5 * vs if layer_z != layer_z else np.inf  # the slice's voxels are in the row's plane
     n = out_offsets[v]
@@ -326,7 +330,7 @@ def _band_one(v, kind, params, poses, depth, img_h, img_w, blocks, num_blocks, o
         if layer_z == layer_z:  # the 2D slice: the block's voxels of the map's one layer
             lz = int(round(layer_z / vs)) - bz * res
             z_first, z_last = max(z_first, lz), min(z_last, lz + 1)
-        n = _band_block(kind, params, R, ox, oy, oz, img, half_voxel, bx, by, bz, slot, res, vs, x_first, x_last,
+        n = _band_block(kind, params, R, ox, oy, oz, rot, trans, img, half_voxel, bx, by, bz, slot, res, vs, x_first, x_last,
                         y_first, y_last, z_first, z_last, precision, state, trunc_pos, trunc_neg, taper_eps,
                         noise_coeff, depth_jump, prior_var_unknown, keys_out, prior_out, meas_out, n)
     # The view's own information, eq. (21) for one step, summed over its measurements.
@@ -356,7 +360,7 @@ def compact(starts, counts, keys, prior, meas):
 
 
 @njit(cache=True, error_model="numpy")
-def _band_block(kind, params, R, ox, oy, oz, img, half_voxel, bx, by, bz, slot, res, vs, x0, x1, y0, y1, z0, z1,
+def _band_block(kind, params, R, ox, oy, oz, rot, trans, img, half_voxel, bx, by, bz, slot, res, vs, x0, x1, y0, y1, z0, z1,
                precision, state, trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump, prior_var_unknown,
                keys_out, prior_out, meas_out, n):
     """The voxels ``[x0, x1) x [y0, y1) x [z0, z1)`` (local indices) of block ``(bx, by, bz)``
@@ -364,7 +368,7 @@ def _band_block(kind, params, R, ox, oy, oz, img, half_voxel, bx, by, bz, slot, 
     over the block's image footprint decide most voxels from their z-depth alone."""
     if x0 >= x1 or y0 >= y1 or z0 >= z1:
         return n
-    dmin, dmax = _footprint_depths(kind, params, R, ox, oy, oz, img, bx * res + x0, by * res + y0,
+    dmin, dmax = _footprint_depths(kind, params, rot, trans, img, bx * res + x0, by * res + y0,
                                    bz * res + z0, x1 - x0, y1 - y0, z1 - z0, vs)
     if dmax == -np.inf:
         return n  # no ray around the block returned
@@ -432,45 +436,15 @@ def _axis_range(b, res, vs, lo, hi):
 
 
 @njit(cache=True, error_model="numpy")
-def _footprint_depths(kind, params, R, ox, oy, oz, img, ix0, iy0, iz0, nx, ny, nz, vs):
+def _footprint_depths(kind, params, rot, trans, img, ix0, iy0, iz0, nx, ny, nz, vs):
     """Nearest and farthest valid depth of ``img`` over the image footprint of the box
-    of voxels ``[ix0, ix0 + nx) x [iy0, iy0 + ny) x [iz0, iz0 + nz)`` (its eight corners,
-    padded by half a voxel), for a view at ``(R, o)``; ``(inf, -inf)`` when no ray
-    around it returned.  Every pixel that the association of one of its voxels can
+    of voxels ``[ix0, ix0 + nx) x [iy0, iy0 + ny) x [iz0, iz0 + nz)`` (padded by half a
+    voxel), for a view with world-to-sensor ``rot``/``trans``; ``(inf, -inf)`` when no
+    ray around it returned.  Every pixel that the association of one of its voxels can
     weigh lies in the footprint."""
     h, w = img.shape
-    umin = np.inf
-    umax = -np.inf
-    vmin = np.inf
-    vmax = -np.inf
-    straddles = False
-    for corner in range(8):
-        qx = (ix0 - 0.5 + (nx if corner & 1 else 0)) * vs - ox
-        qy = (iy0 - 0.5 + (ny if corner & 2 else 0)) * vs - oy
-        qz = (iz0 - 0.5 + (nz if corner & 4 else 0)) * vs - oz
-        xc = R[0, 0] * qx + R[1, 0] * qy + R[2, 0] * qz
-        yc = R[0, 1] * qx + R[1, 1] * qy + R[2, 1] * qz
-        zc = R[0, 2] * qx + R[1, 2] * qy + R[2, 2] * qz
-        if zc <= 1e-6:
-            straddles = True
-            break
-        if kind == PINHOLE:
-            u = params[0] * xc / zc + params[2]
-            v = params[1] * yc / zc + params[3]
-        else:
-            u = (math.atan2(xc, zc) - params[0]) / params[1]
-            v = 0.0
-        umin = min(umin, u)
-        umax = max(umax, u)
-        vmin = min(vmin, v)
-        vmax = max(vmax, v)
-    if straddles:  # the footprint is unbounded: take the whole image
-        c0, c1, r0, r1 = 0, w - 1, 0, h - 1
-    else:
-        c0 = max(0, int(math.floor(umin)))
-        c1 = min(w - 1, int(math.ceil(umax)))
-        r0 = max(0, int(math.floor(vmin)))
-        r1 = min(h - 1, int(math.ceil(vmax)))
+    c0, c1, r0, r1 = box_footprint(kind, params, rot, trans, (ix0 - 0.5) * vs, (iy0 - 0.5) * vs, (iz0 - 0.5) * vs,
+                                   nx * vs, ny * vs, nz * vs, w, h)[:4]
     dmin = np.inf
     dmax = -np.inf
     for r in range(r0, r1 + 1):
@@ -630,7 +604,7 @@ def _push_children(node, first_child, next_sibling, stack_node, stack_phase, sp)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, body):
+def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, body, strict):
     """Collision check of robot positions against the map (Sec. VI).
 
     A position is admissible when (1) its own voxel is known free with clearance:
@@ -640,19 +614,26 @@ def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo,
     not free: a position in an unseen voxel is never admissible.  Voxels inside the
     robot's own body (the ball of ``radius`` around ``body``) are skipped in (2):
     the robot stands there, and so is (1) for positions inside the body.  Positions
-    outside the bounds are not admissible."""
+    outside the bounds are not admissible.
+
+    With ``strict``, the check keeps the radius itself from the mapped surface at any
+    position, not just at voxel centres: (1) asks for mean >= ``radius`` plus the
+    position's offset from its voxel centre (a distance field changes by at most that),
+    and (2) looks half a voxel diagonal beyond the radius (a surface can pass between a
+    voxel centre inside the ball and one outside it)."""
     n = points.shape[0]
     out = np.zeros(n, dtype=np.bool_)
-    r = int(math.ceil(radius / vs))
-    r2 = radius * radius
+    reach = radius + 0.5 * math.sqrt(3.0) * vs if strict else radius
+    r = int(math.ceil(reach / vs))
     for q in prange(n):
-        out[q] = _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, r2,
-                                body)
+        out[q] = _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r,
+                                reach * reach, body, strict)
     return out
 
 
 @njit(cache=True, error_model="numpy")
-def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, r2, body):
+def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, reach2, body,
+                   strict):
     px, py, pz = points[q, 0], points[q, 1], points[q, 2]
     if layer_z == layer_z:
         pz = layer_z
@@ -664,12 +645,14 @@ def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, l
     ebx = px - body[0]
     eby = py - body[1]
     ebz = 0.0 if layer_z == layer_z else pz - body[2]
+    r2 = radius * radius
     in_body = ebx * ebx + eby * eby + ebz * ebz <= r2
     centre = lookup(key_origin, table, res, cx, cy, cz)
     if not in_body:
         if centre < 0:
             return False
-        if not (state[centre] == SEEN_FREE or (state[centre] == TSDF and mean[centre] >= radius)):
+        offset = math.sqrt((px - cx * vs) ** 2 + (py - cy * vs) ** 2 + (pz - cz * vs) ** 2) if strict else 0.0
+        if not (state[centre] == SEEN_FREE or (state[centre] == TSDF and mean[centre] - offset >= radius)):
             return False
     ok = True
     rz = 0 if layer_z == layer_z else r
@@ -684,15 +667,88 @@ def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, l
                 ex = ix * vs - px
                 ey = iy * vs - py
                 ez = iz * vs - pz
-                if ex * ex + ey * ey + ez * ez > r2:
+                if ex * ex + ey * ey + ez * ez > reach2:
                     continue
                 bx = ix * vs - body[0]
                 by = iy * vs - body[1]
                 bz = 0.0 if layer_z == layer_z else iz * vs - body[2]
-                if bx * bx + by * by + bz * bz <= r2:
+                if bx * bx + by * by + bz * bz <= reach2:
                     continue  # the robot is standing there
                 idx = lookup(key_origin, table, res, ix, iy, iz)
                 if idx >= 0 and state[idx] == TSDF and mean[idx] <= 0.0:
                     ok = False
                     break
     return ok
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def near_tsdf(points, tolerance, key_origin, table, res, vs, state):
+    """Whether a TSDF voxel centre lies within ``tolerance`` of each point (N, 3)
+    (evaluation: the 3D coverage of :mod:`volexplore.coverage`)."""
+    n = points.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    r = int(math.ceil(tolerance / vs + 0.5))
+    for q in prange(n):
+        out[q] = _near_tsdf_one(q, points, tolerance, key_origin, table, res, vs, state, r)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _near_tsdf_one(q, points, tolerance, key_origin, table, res, vs, state, r):
+    px, py, pz = points[q, 0], points[q, 1], points[q, 2]
+    cx = int(round(px / vs))
+    cy = int(round(py / vs))
+    cz = int(round(pz / vs))
+    t2 = tolerance * tolerance
+    for dz in range(-r, r + 1):
+        for dy in range(-r, r + 1):
+            for dx in range(-r, r + 1):
+                ex = (cx + dx) * vs - px
+                ey = (cy + dy) * vs - py
+                ez = (cz + dz) * vs - pz
+                if ex * ex + ey * ey + ez * ez > t2:
+                    continue
+                idx = lookup(key_origin, table, res, cx + dx, cy + dy, cz + dz)
+                if idx >= 0 and state[idx] == TSDF:
+                    return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
+def frontier_keys(key_origin, table, res, vs, state, lo, hi, planar):
+    """Packed keys (:func:`voxel_key`, with repeats) of the unseen voxels inside the
+    bounds that are face-adjacent to a seen-free voxel: the frontiers of Sec. V.  With
+    ``planar`` (the 2D slice) only in-layer neighbours count."""
+    out = np.empty(1024, dtype=np.int64)
+    n = 0
+    m = res - 1
+    steps = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+    n_steps = 4 if planar else 6
+    nx, ny, nz = table.shape
+    for tx in range(nx):
+        for ty in range(ny):
+            for tz in range(nz):
+                slot = table[tx, ty, tz]
+                if slot < 0:
+                    continue
+                base = slot * res * res * res
+                for l in range(res * res * res):
+                    if state[base + l] != SEEN_FREE:
+                        continue
+                    ix = (tx + key_origin[0]) * res + (l & m)
+                    iy = (ty + key_origin[1]) * res + ((l // res) & m)
+                    iz = (tz + key_origin[2]) * res + l // (res * res)
+                    for s in range(n_steps):
+                        jx, jy, jz = ix + steps[s, 0], iy + steps[s, 1], iz + steps[s, 2]
+                        if not _in_bounds(lo, hi, jx * vs, jy * vs, jz * vs):
+                            continue
+                        idx = lookup(key_origin, table, res, jx, jy, jz)
+                        if idx >= 0 and state[idx] != UNKNOWN:
+                            continue
+                        if n == out.shape[0]:
+                            grown = np.empty(2 * n, dtype=np.int64)
+                            grown[:n] = out
+                            out = grown
+                        out[n] = voxel_key(jx, jy, jz)
+                        n += 1
+    return out[:n]

@@ -39,13 +39,22 @@ class SensorConfig:
     min_range: float = 0.5  #: closest valid z-depth, m
     max_range: float = 4.5  #: farthest valid z-depth, m
     noise_coeff: float = KINECT_NOISE_COEFF  #: lambda(z^2) = noise_coeff * z^2 (eq. 23)
-    planning_scale: float = 0.125  #: resolution factor of the camera used for prediction
+    #: resolution factor of the sensor used for prediction; default: 0.05 for the camera
+    #: (640 x 480 -> 32 x 24 rays: the band measurements do not depend on the ray count,
+    #: only the predicted depth does), 0.125 for the row sensor (640 -> 80 rays)
+    planning_scale: float | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in ("auto", "camera", "row"):
             raise ConfigError(f"sensor.kind must be 'auto', 'camera' or 'row', got {self.kind!r}")
-        if not 0.0 < self.planning_scale <= 1.0:
+        if self.planning_scale is not None and not 0.0 < self.planning_scale <= 1.0:
             raise ConfigError(f"sensor.planning_scale must be in (0, 1], got {self.planning_scale!r}")
+
+    def planning_factor(self, sensor: PinholeCamera | RowSensor) -> float:
+        """The planning resolution factor for ``sensor`` (see ``planning_scale``)."""
+        if self.planning_scale is not None:
+            return self.planning_scale
+        return 0.05 if isinstance(sensor, PinholeCamera) else 0.125
 
     def build(self, two_d: bool = False) -> PinholeCamera | RowSensor:
         """The sensor used for mapping (``kind = "auto"`` picks by ``two_d``)."""
@@ -141,6 +150,28 @@ class ExploreConfig:
                 raise ConfigError(f"explore.{name} must be [x, y, z], got {value!r}")
 
 
+@dataclass
+class FrontierConfig:
+    """Frontier goals (see :mod:`volexplore.frontier`)."""
+
+    enabled: bool = True  #: steer towards frontiers when the tree finds at most info_min, or the robot stalls
+    cell: float = 0.2  #: wavefront cell size, m
+    reach: float = 1.5  #: frontier voxels within this distance of a cell make it a goal, m
+    min_voxels: int = 10  #: frontier voxels a goal cell needs within reach
+    stall_steps: int = 10  #: the robot is stalled when over this many steps ...
+    stall_gain: float = 0.002  #: ... the seen cells grew by less than this fraction
+
+    def __post_init__(self) -> None:
+        for name in ("cell", "reach"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"frontier.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.min_voxels < 1 or self.stall_steps < 1:
+            raise ConfigError(f"frontier.min_voxels and frontier.stall_steps must be >= 1, got "
+                              f"{self.min_voxels}, {self.stall_steps}")
+        if not self.stall_gain >= 0:
+            raise ConfigError(f"frontier.stall_gain must be >= 0, got {self.stall_gain!r}")
+
+
 def _planner_config():
     from .planner import PlannerConfig
 
@@ -157,6 +188,7 @@ class Config:
     map: MapConfig = field(default_factory=MapConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)
     planner: "PlannerConfig" = field(default_factory=_planner_config)
+    frontier: FrontierConfig = field(default_factory=FrontierConfig)
     explore: ExploreConfig = field(default_factory=ExploreConfig)
 
     def to_dict(self) -> dict:

@@ -83,6 +83,7 @@ from scipy import ndimage
 
 from .errors import InputError, MapFileError, VolexploreError, check_number
 from .scene import Scene
+from ._predict import near_tsdf
 from .tsdf import GaussianTSDF, VoxelState
 
 __all__ = ["ObservableSet", "fibonacci_sphere"]
@@ -547,9 +548,10 @@ class ObservableSet:
 
         2D: the voxel's state is not ``UNKNOWN``.  3D: a ``TSDF`` voxel centre lies
         within ``tolerance`` (default ``2 * tsdf.voxel_size``) of the surface point;
-        found by querying the candidate voxels around each point (nearest first), which
-        is equivalent to a ``cKDTree`` query of ``tsdf.voxels(VoxelState.TSDF)`` with
-        ``distance_upper_bound`` but does not extract every voxel of the map.
+        found by looking up the candidate voxels around each point in the map's block
+        table (:func:`volexplore._predict.near_tsdf`), which is equivalent to a
+        ``cKDTree`` query of ``tsdf.voxels(VoxelState.TSDF)`` with ``distance_upper_bound``
+        but does not extract every voxel of the map.
         """
         self._check_tsdf(tsdf)
         if self.is_2d:
@@ -558,29 +560,12 @@ class ObservableSet:
             _, _, state = tsdf.query(self.voxels * self.voxel_size)
             return state != VoxelState.UNKNOWN
         pts = self.surface_points
-        vs = tsdf.voxel_size
-        tol = 2.0 * vs if tolerance is None else check_number("tolerance", tolerance, strict=False)
-        seen = np.zeros(pts.shape[0], dtype=bool)
+        tol = 2.0 * tsdf.voxel_size if tolerance is None else check_number("tolerance", tolerance, strict=False)
         if pts.shape[0] == 0 or tsdf.num_blocks == 0:
-            return seen
-        r = int(math.ceil(tol / vs + 0.5))
-        span = np.arange(-r, r + 1)
-        offs = np.stack(np.meshgrid(span, span, span, indexing="ij"), axis=-1).reshape(-1, 3)
-        offs = offs[np.argsort(np.sum(offs ** 2, axis=1), kind="stable")]
-        base = np.rint(pts / vs).astype(np.int64)
-        frac = pts / vs - base  # in [-0.5, 0.5]
-        for o in offs:
-            todo = np.flatnonzero(~seen)
-            if todo.size == 0:
-                break
-            # The best case distance |o - frac| must be within tol.
-            close = np.sum((o[None, :] - frac[todo]) ** 2, axis=1) <= (tol / vs) ** 2
-            todo = todo[close]
-            if todo.size == 0:
-                continue
-            _, _, state = tsdf.query((base[todo] + o) * vs)
-            seen[todo[state == VoxelState.TSDF]] = True
-        return seen
+            return np.zeros(pts.shape[0], dtype=bool)
+        v = tsdf.view()
+        return near_tsdf(np.ascontiguousarray(pts, dtype=np.float64), float(tol), v.key_origin, v.table,
+                         v.block_resolution, v.voxel_size, v.state)
 
     def coverage(self, tsdf: GaussianTSDF) -> float:
         """Fraction in ``[0, 1]`` of the observable set that ``tsdf`` has observed

@@ -103,3 +103,36 @@ def surface_quality(reconstruction: o3d.geometry.TriangleMesh, scene: Scene, obs
     else:
         complete = float("nan")
     return SurfaceQuality(accuracy, complete, threshold, int(len(observed)))
+
+
+@dataclass(frozen=True)
+class ReconstructionQuality:
+    """Reconstruction quality of a 3D map against the observable ground truth, and the
+    map's memory against the volume it has seen."""
+
+    accuracy_m: float  #: mean distance from the extracted surface to the ground-truth mesh
+    completeness: float  #: fraction of the observable ground-truth surface within ``threshold_m`` of it
+    threshold_m: float  #: two voxels
+    map_blocks: int  #: allocated voxel blocks
+    map_bytes: int  #: bytes of the map's voxel buffers
+    seen_volume_m3: float  #: volume of the voxels observed at all (seen free or TSDF)
+
+    def metrics(self) -> dict[str, float]:
+        """The quality as scalar metrics (for recordings and summaries)."""
+        return {"accuracy_m": self.accuracy_m, "completeness": self.completeness,
+                "map_blocks": float(self.map_blocks), "map_bytes": float(self.map_bytes),
+                "seen_volume_m3": self.seen_volume_m3}
+
+
+def reconstruction_quality(tsdf, scene: Scene, observable_surface: np.ndarray, *, num_samples: int = 100_000,
+                           seed: int = 0) -> ReconstructionQuality:
+    """Accuracy and completeness of ``tsdf``'s extracted surface (Open3D marching cubes at
+    the zero crossing of the mean) against ``scene``: accuracy is the mean distance of
+    ``num_samples`` area samples of the extracted surface to the ground-truth mesh;
+    completeness the fraction of ``observable_surface`` (ground-truth surface points that
+    the robot could observe at all, :class:`~volexplore.coverage.ObservableSet`) within
+    two voxels of the extracted surface."""
+    quality = surface_quality(tsdf.extract_mesh(), scene, observable_surface, 2.0 * tsdf.voxel_size,
+                              num_samples=num_samples, seed=seed)
+    return ReconstructionQuality(quality.accuracy_m, quality.completeness, quality.threshold_m, tsdf.num_blocks,
+                                 tsdf.memory_bytes, tsdf.num_seen_cells * tsdf.voxel_size ** 3)

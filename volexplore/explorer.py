@@ -16,6 +16,7 @@ import numpy as np
 
 from .config import Config, build_tsdf
 from .errors import VolexploreError
+from .frontier import FrontierNavigator
 from .planner import Plan, TreePlanner
 from .predictor import MeasurementPredictor, planning_sensor
 from .robot import T_BODY_CAMERA
@@ -42,6 +43,7 @@ class StepRecord:
     seen_cells: int
     coverage: float
     clearance_m: float  #: evaluation only: ground-truth clearance of the robot along the last motion
+    frontier_step: bool = False  #: the step headed for a frontier goal (the tree found too little)
 
 
 @dataclass
@@ -68,6 +70,7 @@ class ExplorationResult:
             "seed": seed,
             "trajectory": [s.T_world_sensor.reshape(-1).tolist() for s in self.steps],
             "min_clearance_m": min((s.clearance_m for s in self.steps), default=math.nan),
+            "frontier_steps": sum(s.frontier_step for s in self.steps),
         }
 
 
@@ -128,10 +131,13 @@ class Explorer:
         self.T_body_sensor = T_BODY_CAMERA
         self.T_world_body = resolve_start(scene, config, start, self.bounds)
         self._check_start()
-        self.predictor = MeasurementPredictor(self.tsdf, planning_sensor(self.sensor, config.sensor.planning_scale),
-                                              config.planner.sigma0, self.bounds)
+        self.predictor = MeasurementPredictor(self.tsdf, planning_sensor(self.sensor, config.sensor.planning_factor(self.sensor)),
+                                              config.planner.sigma0, self.bounds,
+                                              strict_clearance=config.planner.strict_clearance)
         self.planner = TreePlanner(config.planner, config.motion.build(self.two_d), self.predictor,
                                    self.T_body_sensor, config.robot.radius, planar=self.two_d)
+        self.navigator = FrontierNavigator(config.frontier, self.predictor, config.robot.radius,
+                                           self.planner.primitives, self.two_d) if config.frontier.enabled else None
         self.coverage = coverage
         self.rng = np.random.default_rng(config.seed)
         self.sim_time = 0.0
@@ -153,6 +159,16 @@ class Explorer:
         if clearance < self.config.robot.radius:
             raise VolexploreError(f"start position {p.round(3).tolist()} is in collision: {clearance:.3f} m from "
                                   f"the nearest surface, robot radius {self.config.robot.radius} m")
+
+    def _stalled(self, result: ExplorationResult) -> bool:
+        """The map's seen cells grew by less than ``frontier.stall_gain`` (a fraction) over
+        the last ``frontier.stall_steps`` steps: the tree keeps choosing views that do not
+        add to the map (unseen voxels it predicts visible that the sensor never reaches)."""
+        f = self.config.frontier
+        if len(result.steps) <= f.stall_steps:
+            return False
+        now, before = result.steps[-1].seen_cells, result.steps[-1 - f.stall_steps].seen_cells
+        return now - before < f.stall_gain * now
 
     @property
     def T_world_sensor(self) -> np.ndarray:
@@ -202,15 +218,27 @@ class Explorer:
                 if plan.first_step is None:
                     result.stop_reason = "no admissible motion primitive from the current pose"
                     break
-                uninformative = uninformative + 1 if plan.best_value < cfg.stop_info else 0
                 primitive = plan.first_step
+                towards_frontier = False
+                if self.navigator is not None and (plan.best_value <= self.config.planner.info_min
+                                                   or self._stalled(result)):
+                    # Nothing worth seeing within the tree's reach (or what it promises does
+                    # not materialise): head for the nearest frontier.
+                    step_to_goal = self.navigator.first_step(plan, self.tsdf.frontiers(*self.bounds))
+                    if step_to_goal is not None:
+                        primitive, towards_frontier = step_to_goal, True
+                informative = plan.best_value >= cfg.stop_info or towards_frontier
+                uninformative = 0 if informative else uninformative + 1
                 along = primitive.poses(self.T_world_body, self.config.planner.collision_samples)
                 self.T_world_body = along[-1]
                 self.sim_time += primitive.duration
                 self.path_length += primitive.length
                 self.tsdf.mark_free(along[:, :3, 3], radius)
+                if self.navigator is not None:
+                    self.navigator.visit(self.T_world_body[:3, 3])
                 depth = self.sense()
                 rec = self.record(step, plan, along)
+                rec.frontier_step = towards_frontier
                 result.steps.append(rec)
                 if callback:
                     callback(rec, plan, depth)

@@ -40,6 +40,9 @@ class PlannerConfig:
     collision_samples: int = 4  #: poses checked along each primitive
     max_tilt_deg: float = 45.0  #: 3D: largest angle between the body's z axis and the vertical
     max_nodes: int = 20000  #: the tree stops growing beyond this many nodes
+    #: collision check keeps the radius between voxel centres too (the plain rule of Sec. VI can
+    #: come about half a voxel closer); the 2D scenes turn it off: at 5 cm it closes narrow doors
+    strict_clearance: bool = True
 
     def __post_init__(self) -> None:
         if not 1 <= self.horizon <= self.max_horizon:
@@ -66,6 +69,7 @@ class Plan:
     predict_time_s: float
     plan_time_s: float
     visited: int  #: nodes whose path value was evaluated
+    primitive: np.ndarray  #: (N,) index of the primitive that leads to each node, -1 for the root
 
     @property
     def num_nodes(self) -> int:
@@ -190,7 +194,7 @@ class TreePlanner:
         node_poses = np.stack(poses)
         first = self.primitives[prim[path[0]]] if path else None
         return Plan(first, best_value, node_poses[[0] + path], node_poses, parent_a, values, horizon, n_meas,
-                    t_predict, time.perf_counter() - t_start, visited)
+                    t_predict, time.perf_counter() - t_start, visited, np.asarray(prim, dtype=np.int64))
 
     def _evaluate(self, parent, level, offsets, keys, prior, meas, gain, max_level):
         n = len(parent)

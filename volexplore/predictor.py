@@ -55,10 +55,12 @@ class MeasurementPredictor:
         sigma0: pseudo-prior standard deviation of unseen voxels (Sec. V), metres.
         bounds: exploration bounds ``(lo (3,), hi (3,))``: voxels outside are
             never frontiers and rays stop there.
+        strict_clearance: the collision check keeps the radius between voxel centres too
+            (see :func:`volexplore._predict.ball_known_free`).
     """
 
     def __init__(self, tsdf: GaussianTSDF, sensor: Sensor, sigma0: float,
-                 bounds: tuple[np.ndarray, np.ndarray], chunk: int = 128) -> None:
+                 bounds: tuple[np.ndarray, np.ndarray], chunk: int = 32, strict_clearance: bool = True) -> None:
         if not (math.isfinite(sigma0) and sigma0 > 0):
             raise InputError(f"sigma0 must be a finite number > 0, got {sigma0!r}")
         self.tsdf = tsdf
@@ -67,6 +69,7 @@ class MeasurementPredictor:
         self.lo = np.asarray(bounds[0], dtype=np.float64)
         self.hi = np.asarray(bounds[1], dtype=np.float64)
         self.chunk = chunk
+        self.strict_clearance = bool(strict_clearance)
         self.kind, self.params = _sensor_params(sensor)
         self.rays = np.ascontiguousarray(sensor.ray_directions().reshape(-1, 3), dtype=np.float64)
         # The box of blocks covering the bounds: the band measurements live there.
@@ -137,7 +140,7 @@ class MeasurementPredictor:
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
         body = np.full(3, np.inf) if body is None else np.asarray(body, dtype=np.float64).reshape(3)
         return P.ball_known_free(pts, float(radius), v.key_origin, v.table, v.block_resolution, v.voxel_size,
-                                 v.mean, v.state, self.lo, self.hi, layer_z, body)
+                                 v.mean, v.state, self.lo, self.hi, layer_z, body, self.strict_clearance)
 
 
 def planning_sensor(sensor: Sensor, scale: float) -> Sensor:

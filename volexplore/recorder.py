@@ -84,7 +84,8 @@ MAX_TREE_SEGMENTS = 5_000
 MAX_DEPTH_WIDTH = 320
 TRAJECTORY_BUCKET = 100
 KNOWN_METRICS = ("entropy", "average_entropy", "tsdf_cells", "seen_cells", "coverage",
-                 "plan_time_s", "path_length_m")
+                 "plan_time_s", "path_length_m", "accuracy_m", "completeness", "map_bytes", "map_blocks",
+                 "seen_volume_m3")
 
 UNKNOWN_RGB = np.array([128, 128, 128], np.uint8)
 FREE_VARIANCE_RGB = np.array([255, 255, 255], np.uint8)
@@ -332,6 +333,9 @@ class Recorder:
         fig5 = [ts("Entropy sum over TSDF cells", "entropy"), ts("Average entropy per TSDF cell", "average_entropy"),
                 ts("TSDF cells vs seen cells", "tsdf_cells", "seen_cells")]
         tabs = [ts("Coverage", "coverage"), ts("Plan time [s]", "plan_time_s"), ts("Path length [m]", "path_length_m")]
+        if not self.two_d:  # reconstruction quality and memory, logged at the map rate
+            tabs += [ts("Accuracy [m]", "accuracy_m"), ts("Completeness", "completeness"),
+                     ts("Map bytes", "map_bytes"), ts("Seen volume [m^3]", "seen_volume_m3")]
         tabs += [ts(m, m) for m in names if m not in KNOWN_METRICS]
         tabs.append(rrb.TextLogView(origin="log", name="Log"))
         blueprint = rrb.Blueprint(
@@ -409,6 +413,11 @@ class Recorder:
             self._log_trajectory(traj)
         for name, value in values.items():
             self._rec.log(f"metrics/{name}", rr.Scalars(value))
+
+    def log_metrics(self, step: int, sim_time: float, metrics: Mapping[str, float]) -> None:
+        """Log scalar ``metrics`` (``metrics/<name>``) at ``step`` without the poses (e.g.
+        an evaluation computed after the step's own entities)."""
+        self.log_step(step, sim_time, metrics=metrics)
 
     def _log_trajectory(self, traj: np.ndarray) -> None:
         # Buckets of TRAJECTORY_BUCKET poses, each its own entity: finished buckets stay visible

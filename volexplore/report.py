@@ -351,6 +351,10 @@ def summarize(rec: Recording) -> dict[str, Any]:
         "seen_cells": None if seen is None else int(round(seen)),
         "median_plan_time_s": float(np.median(plan_vals)) if len(plan_vals) else None,
         "path_length_m": _last(rec, "path_length_m"),
+        "accuracy_m": _last(rec, "accuracy_m"),
+        "completeness": _last(rec, "completeness"),
+        "map_bytes": _last(rec, "map_bytes"),
+        "seen_volume_m3": _last(rec, "seen_volume_m3"),
     }
 
 
@@ -364,7 +368,14 @@ _SUMMARY_ROWS = [
     ("seen_cells", "Seen cells (final)", "", "{:d}"),
     ("median_plan_time_s", "Median plan time", "s", "{:.4g}"),
     ("path_length_m", "Path length (final)", "m", "{:.2f}"),
+    ("accuracy_m", "Accuracy: mean distance of the extracted surface to the ground truth (final)", "m", "{:.4f}"),
+    ("completeness", "Completeness: observable surface within two voxels (final)", "", "{:.4f}"),
+    ("map_bytes", "Map memory (final)", "bytes", "{:.4g}"),
+    ("seen_volume_m3", "Seen volume (final)", "m^3", "{:.4g}"),
 ]
+
+
+_QUALITY_KEYS = ("accuracy_m", "completeness", "map_bytes", "seen_volume_m3")
 
 
 def _summary_md(summary: dict, rec: Recording) -> str:
@@ -375,6 +386,8 @@ def _summary_md(summary: dict, rec: Recording) -> str:
     lines += ["| Quantity | Value | Unit |", "|---|---:|---|"]
     for key, label, unit, fmt in _SUMMARY_ROWS:
         v = summary.get(key)
+        if v is None and key in _QUALITY_KEYS:
+            continue  # a 2D run: no reconstruction quality
         lines.append(f"| {label} | {'n/a' if v is None else fmt.format(v)} | {unit} |")
     return "\n".join(lines) + "\n"
 
@@ -462,6 +475,37 @@ def _coverage(rec: Recording, out: Path) -> None:
             ax.set_ylim(0, 100)
     ax.set_title("Coverage over time")
     ax.grid(True, alpha=0.3)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def _quality(rec: Recording, out: Path) -> None:
+    """3D runs: accuracy and completeness over time, and the map's memory against the seen volume."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), constrained_layout=True)
+    xl = _plot_series(axes[0], rec, "accuracy_m", "accuracy", scale=1000.0, color="C3", marker="o")
+    axes[0].set_ylabel("mean distance to the ground truth [mm]")
+    axes[0].set_title("Accuracy of the extracted surface")
+    _plot_series(axes[1], rec, "completeness", "completeness", scale=100.0, color="C2", marker="o")
+    axes[1].set_ylabel("observable surface within two voxels [%]")
+    axes[1].set_ylim(0, 100)
+    axes[1].set_title("Completeness")
+    for ax in axes[:2]:
+        ax.set_xlabel(xl or "simulated time [s]")
+    mem, vol = rec.metrics.get("map_bytes"), rec.metrics.get("seen_volume_m3")
+    if mem is None or vol is None or not len(mem):
+        _missing(axes[2], "map_bytes / seen_volume_m3")
+    else:
+        steps = np.intersect1d(mem.step, vol.step)
+        m = mem.values[np.isin(mem.step, steps)]
+        v = vol.values[np.isin(vol.step, steps)]
+        axes[2].plot(v, m / 2 ** 20, "o-", color="C0")
+        axes[2].set_xlabel("seen volume [m^3]")
+        axes[2].set_ylabel("map memory [MiB]")
+    axes[2].set_title("Map memory against the seen volume")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(f"Reconstruction quality over the run ({rec.path.name})", fontsize=12)
     fig.savefig(out, dpi=110)
     plt.close(fig)
 
@@ -578,8 +622,9 @@ def _topdown(rec: Recording, out: Path) -> None:
 def write_report(rrd_path: str | Path, out_dir: str | Path) -> dict[str, Path]:
     """Write the figures and the summary of a run into ``out_dir``.
 
-    Returns the written files by name: ``fig5``, ``coverage``, ``snapshots`` (2D maps
-    logged) or ``topdown`` (3D TSDF points logged), ``summary_md``, ``summary_json``.
+    Returns the written files by name: ``fig5``, ``coverage``, ``quality`` (3D runs:
+    reconstruction quality logged), ``snapshots`` (2D maps logged) or ``topdown`` (3D
+    TSDF points logged), ``summary_md``, ``summary_json``.
     """
     rec = read_recording(rrd_path)
     out = Path(out_dir)
@@ -592,6 +637,9 @@ def write_report(rrd_path: str | Path, out_dir: str | Path) -> dict[str, Path]:
     _fig5(rec, files["fig5"])
     files["coverage"] = out / "coverage.png"
     _coverage(rec, files["coverage"])
+    if "accuracy_m" in rec.metrics:
+        files["quality"] = out / "quality.png"
+        _quality(rec, files["quality"])
     if rec.snapshots:
         files["snapshots"] = out / "snapshots.png"
         _snapshots(rec, files["snapshots"])

@@ -22,6 +22,7 @@ import open3d as o3d
 from .config import Config
 from .coverage import ObservableSet
 from .errors import VolexploreError
+from .evaluation import reconstruction_quality
 from .explorer import Explorer, StepRecord
 from .planner import Plan
 from .recorder import Recorder
@@ -103,6 +104,15 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
     recorder = Recorder(record, config=run_info, two_d=explorer.two_d) if record else None
     bar = Progress(config.explore.max_steps, progress)
     trajectory: list[np.ndarray] = []
+    quality: list[dict] = []  # 3D: reconstruction quality at the map rate (evaluation only)
+
+    def evaluate(step: int) -> None:
+        if explorer.two_d or (quality and quality[-1]["step"] == step):
+            return
+        q = reconstruction_quality(explorer.tsdf, scene, observable.surface_points, seed=config.seed)
+        quality.append({"step": step, "sim_time_s": explorer.sim_time, **q.metrics()})
+        if recorder:
+            recorder.log_metrics(step, explorer.sim_time, q.metrics())
     t0 = time.perf_counter()
     result = None
     try:
@@ -114,9 +124,13 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
             bar.update(rec)
             if recorder:
                 _log_step(recorder, explorer, rec, plan, depth, np.array(trajectory))
+            if rec.step % config.explore.map_log_every == 0:
+                evaluate(rec.step)
 
         with _stop_on_sigint(explorer):
             result = explorer.run(on_step)
+            if result.steps:
+                evaluate(result.steps[-1].step)
     finally:
         bar.close()
         if recorder:
@@ -127,7 +141,11 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
             print(f"recording written to {record}", file=sys.stderr)
     out = {"scene": scene_label, "mode": run_info["mode"], **result.summary(config.seed),
            "observable": int(observable.num_observable), "wall_time_s": time.perf_counter() - t0,
-           "map_blocks": explorer.tsdf.num_blocks, "map_bytes": explorer.tsdf.memory_bytes}
+           "map_blocks": explorer.tsdf.num_blocks, "map_bytes": explorer.tsdf.memory_bytes,
+           "seen_volume_m3": explorer.tsdf.num_seen_cells * explorer.tsdf.voxel_size ** 3}
+    if quality:  # 3D: the final reconstruction quality, and its history
+        out.update(accuracy_m=quality[-1]["accuracy_m"], completeness=quality[-1]["completeness"],
+                   quality=quality)
     if save_map:
         out["map_file"] = str(explorer.tsdf.save(save_map))
     if save_mesh:
@@ -180,7 +198,7 @@ def _log_step(recorder: Recorder, explorer: Explorer, rec: StepRecord, plan: Pla
                "seen_cells": rec.seen_cells, "coverage": rec.coverage, "path_length_m": rec.path_length_m}
     if plan is not None:
         metrics.update(plan_time_s=rec.plan_time_s, best_value=rec.best_value, tree_nodes=rec.tree_nodes,
-                       horizon=rec.horizon)
+                       horizon=rec.horizon, frontier_step=float(rec.frontier_step))
     metrics = {k: float(v) for k, v in metrics.items() if v is not None and np.isfinite(v)}
     recorder.log_step(rec.step, rec.sim_time_s, T_world_body=rec.T_world_body, T_world_sensor=rec.T_world_sensor,
                       trajectory=trajectory, metrics=metrics)

@@ -31,6 +31,7 @@ import numpy as np
 import open3d as o3d
 
 from . import _kernels as K
+from ._predict import frontier_keys
 from .errors import InputError, MapFileError, check_number
 from .se3 import check_pose
 from .sensors import PinholeCamera, RowSensor, Sensor, check_depth
@@ -402,19 +403,13 @@ class GaussianTSDF:
     def frontiers(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Centres (N, 3) of frontier voxels inside ``lo..hi``: unseen voxels face-adjacent to
         seen-free ones (Sec. V).  In the 2D slice mode only in-layer neighbours count."""
-        centres, _, _, _ = self.voxels(VoxelState.SEEN_FREE)
-        if len(centres) == 0:
-            return np.zeros((0, 3))
-        idx = np.round(centres / self.voxel_size).astype(np.int64)
-        steps = [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0)]
-        if self.slice_height is None:
-            steps += [(0, 0, 1), (0, 0, -1)]
-        cand = np.unique((idx[:, None, :] + np.array(steps)[None]).reshape(-1, 3), axis=0)
-        pts = cand * self.voxel_size
-        inside = np.all((pts >= lo) & (pts <= hi), axis=1)
-        pts = pts[inside]
-        _, _, state = self.query(pts)
-        return pts[state == VoxelState.UNKNOWN]
+        v = self.view()
+        keys = np.unique(frontier_keys(v.key_origin, v.table, v.block_resolution, self.voxel_size, v.state,
+                                       np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64),
+                                       self.slice_height is not None))
+        mask = (1 << 21) - 1
+        idx = np.stack([(keys >> 42) & mask, (keys >> 21) & mask, keys & mask], axis=1) - (1 << 20)
+        return idx * self.voxel_size
 
     # --------------------------------------------------------------- statistics
     def statistics(self) -> MapStatistics:

@@ -1,0 +1,85 @@
+"""Full 3D SE(3) exploration of mesh scenes: a short run on a small generated scene
+(floor at z = 0, no ceiling) in the default suite, and the default office run (slow)."""
+
+import json
+
+import numpy as np
+import open3d as o3d
+import pytest
+
+from volexplore.cli import main
+from volexplore.report import read_recording
+
+
+def _box(lo, hi):
+    box = o3d.geometry.TriangleMesh.create_box(*(np.subtract(hi, lo)))
+    box.translate(lo)
+    return box
+
+
+def two_rooms(path):
+    """Two 3 x 4 m rooms joined by a 1 m door, 2 m walls, a crate in the first room;
+    the floor's top is z = 0 and there is no ceiling."""
+    parts = [_box((0, 0, -0.1), (6, 4, 0)),  # floor
+             _box((0, -0.1, 0), (6, 0, 2)), _box((0, 4, 0), (6, 4.1, 2)),  # long walls
+             _box((-0.1, 0, 0), (0, 4, 2)), _box((6, 0, 0), (6.1, 4, 2)),  # end walls
+             _box((2.95, 0, 0), (3.05, 1.5, 2)), _box((2.95, 2.5, 0), (3.05, 4, 2)),  # partition with a door
+             _box((0.8, 2.6, 0), (1.4, 3.2, 0.8))]  # a crate
+    mesh = parts[0]
+    for p in parts[1:]:
+        mesh += p
+    o3d.io.write_triangle_mesh(str(path), mesh)
+    return path
+
+
+SMALL = """
+[sensor]
+kind = "camera"
+width = 160
+height = 120
+planning_scale = 0.25
+[planner]
+horizon = 2
+max_horizon = 3
+"""
+
+
+@pytest.mark.parametrize("given", [False, True], ids=["derived-bounds-and-start", "toml-bounds-and-start"])
+def test_short_3d_exploration_of_a_mesh_file(tmp_path, given):
+    scene = two_rooms(tmp_path / "rooms.ply")
+    config = tmp_path / "run.toml"
+    extra = "\n[explore]\nbounds_min = [0.0, 0.0, 0.0]\nbounds_max = [6.0, 4.0, 2.0]\nstart = [1.5, 1.2, 0.6, 0.5]\n"
+    config.write_text(SMALL + (extra if given else ""))
+    rrd, summary, mesh = tmp_path / "run.rrd", tmp_path / "run.json", tmp_path / "map.ply"
+    assert main(["explore", str(scene), "--config", str(config), "--steps", "6", "--record", str(rrd),
+                 "--summary", str(summary), "--save-mesh", str(mesh), "--quiet"]) == 0
+    data = json.loads(summary.read_text())
+    assert data["mode"] == "3d" and data["steps"] == 6
+    # Entropy (a sum of 1/2 log(2 pi e sigma^2) over TSDF cells, negative for cm-level
+    # variances) falls as the map grows and sharpens; coverage rises.
+    assert data["entropy"][-1] < data["entropy"][0]
+    assert data["coverage_per_step"][-1] > data["coverage_per_step"][0] > 0
+    # The robot moved, only through space the map knew free (ground-truth clearance).
+    assert data["path_length_m"] > 0.5
+    assert data["min_clearance_m"] >= 0.2
+    # Reconstruction quality and memory at the end, and in the recording.
+    assert 0 < data["accuracy_m"] < 0.025 and 0 < data["completeness"] <= 1
+    assert data["map_bytes"] == data["map_blocks"] * 512 * 9 and data["seen_volume_m3"] > 1
+    rec = read_recording(rrd)
+    for name in ("accuracy_m", "completeness", "map_bytes", "seen_volume_m3"):
+        assert name in rec.metrics
+    assert len(o3d.io.read_triangle_mesh(str(mesh)).triangles) > 100
+    if given:
+        start = np.array(data["trajectory"][0]).reshape(4, 4)
+        assert abs(start[0, 3] - 1.5) < 0.2 and abs(start[1, 3] - 1.2) < 0.2
+
+
+@pytest.mark.slow
+def test_default_office_run_meets_the_quality_targets(tmp_path):
+    """The README's main command: the default office run (about 10 minutes)."""
+    summary = tmp_path / "office.json"
+    assert main(["explore", "office", "--summary", str(summary), "--quiet"]) == 0
+    data = json.loads(summary.read_text())
+    assert data["completeness"] >= 0.80
+    assert data["accuracy_m"] <= 0.5 * 0.05
+    assert data["wall_time_s"] <= 15 * 60
