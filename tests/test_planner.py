@@ -68,9 +68,7 @@ def test_predicted_variance_update_eq14_for_mapped_voxels():
 
 def voxel_centres(keys):
     """Unpack the predictor's int64 voxel keys (21 bits per axis, offset 2^20)."""
-    mask = (1 << 21) - 1
-    idx = np.stack([(keys >> 42) & mask, (keys >> 21) & mask, keys & mask], axis=1) - (1 << 20)
-    return idx * VOXEL
+    return P.unpack_voxel_keys(keys) * VOXEL
 
 
 def test_frontier_is_predicted_with_the_pseudo_prior():

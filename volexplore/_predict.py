@@ -27,6 +27,13 @@ def voxel_key(ix, iy, iz):
     return ((ix + _OFFSET) << 42) | ((iy + _OFFSET) << 21) | (iz + _OFFSET)
 
 
+def unpack_voxel_keys(keys: np.ndarray) -> np.ndarray:
+    """The voxel indices (N, 3) int64 of packed keys (:func:`voxel_key`)."""
+    keys = np.asarray(keys, dtype=np.int64)
+    mask = (1 << 21) - 1
+    return np.stack([(keys >> 42) & mask, (keys >> 21) & mask, keys & mask], axis=1) - _OFFSET
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def _shift(res):
     """log2 of the (power-of-two) block resolution."""

@@ -6,8 +6,9 @@ the horizon extension of Algorithm 1), every frontier within reach has been
 looked at, and the robot would wander.  In 3D it also happens that the tree keeps
 promising information that never comes (unseen voxels the prediction deems
 visible that the sensor does not reach, e.g. at grazing angles): the explorer then
-sees the map stop growing (:meth:`volexplore.explorer.Explorer._stalled`).  The navigator then steers it towards the
-nearest place from which many frontier voxels (unseen voxels next to seen free
+sees the map stop growing (:meth:`volexplore.explorer.Explorer._stalled`).  The
+navigator then steers it towards the nearest place from which many frontier
+voxels (unseen voxels next to seen free
 space, which the predictor treats as surfaces with the pseudo-prior of Sec. V)
 lie within sensor range: a breadth-first wavefront over the cells of the
 exploration bounds that the map knows free (the same collision rule as the
@@ -20,6 +21,7 @@ that persists there cannot be seen from there).
 from __future__ import annotations
 
 import math
+
 import numpy as np
 from numba import njit
 from scipy import ndimage
@@ -41,14 +43,14 @@ class FrontierNavigator:
         self.primitives = primitives
         self.planar = planar
         lo, hi = predictor.lo, predictor.hi
-        self.shape = np.maximum(1, np.ceil((hi - lo) / config.cell).astype(np.int64))
+        self.shape = np.maximum(1, np.ceil((hi - lo) / config.cell).astype(np.int64))  # wavefront cells
+        if planar:
+            self.shape[2] = 1  # one layer of cells: the slice
         self.visited = np.zeros(self.shape, dtype=bool)
         self.last_distance: float = math.nan  #: wavefront distance (cells) of the chosen node, for logging
 
     def _cells(self, points: np.ndarray) -> np.ndarray:
         idx = np.floor((points - self.predictor.lo) / self.config.cell).astype(np.int64)
-        if self.planar:
-            idx[:, 2] = 0
         return np.clip(idx, 0, self.shape - 1)
 
     def visit(self, position: np.ndarray) -> None:
@@ -59,9 +61,7 @@ class FrontierNavigator:
         """The first primitive of the tree path towards the nearest frontier goal, or None
         when no goal is reachable through known free space (or no node gets closer)."""
         c = self.config
-        shape = self.shape.copy()
-        if self.planar:
-            shape[2] = 1
+        shape = self.shape
         if len(frontiers) == 0 or plan.num_nodes < 2:
             return None
         # Known-free cells (the planner's collision rule at the cell centres).
@@ -78,7 +78,7 @@ class FrontierNavigator:
         k = int(math.ceil(c.reach / c.cell))
         size = (2 * k + 1, 2 * k + 1, 1 if self.planar else 2 * k + 1)
         near = ndimage.uniform_filter(counts, size=size, mode="constant") * np.prod(size)
-        goal = free & (near >= c.min_voxels - 0.5) & ~self.visited[:, :, : shape[2]]
+        goal = free & (near >= c.min_voxels - 0.5) & ~self.visited
         if not goal.any():
             return None
         dist = _wavefront(free, goal)

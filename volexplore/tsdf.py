@@ -31,7 +31,7 @@ import numpy as np
 import open3d as o3d
 
 from . import _kernels as K
-from ._predict import frontier_keys
+from ._predict import frontier_keys, unpack_voxel_keys
 from .errors import InputError, MapFileError, check_number
 from .se3 import check_pose
 from .sensors import PinholeCamera, RowSensor, Sensor, check_depth
@@ -407,9 +407,7 @@ class GaussianTSDF:
         keys = np.unique(frontier_keys(v.key_origin, v.table, v.block_resolution, self.voxel_size, v.state,
                                        np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64),
                                        self.slice_height is not None))
-        mask = (1 << 21) - 1
-        idx = np.stack([(keys >> 42) & mask, (keys >> 21) & mask, keys & mask], axis=1) - (1 << 20)
-        return idx * self.voxel_size
+        return unpack_voxel_keys(keys) * self.voxel_size
 
     # --------------------------------------------------------------- statistics
     def statistics(self) -> MapStatistics:
