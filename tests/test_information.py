@@ -97,3 +97,20 @@ def test_tree_values_match_brute_force_and_bnb_finds_the_same_best(seed):
     assert best_bb == best
     assert values_bb[best_bb] == values[best]
     assert visited_bb <= visited
+
+
+def test_accumulator_cells_are_one_per_voxel_across_many_blocks():
+    """tree_values indexes its accumulators by _accumulator_cells: equal keys must share a
+    cell and different keys never may, also when the block hash has to grow."""
+    rng = np.random.default_rng(5)
+    vox = rng.integers(-400, 400, size=(20000, 3))
+    vox = np.concatenate([vox, vox[rng.integers(0, len(vox), 5000)]])  # repeats
+    keys = np.array([P.voxel_key(*v) for v in vox], dtype=np.int64)
+    cell = P._accumulator_cells(keys, 8)
+    _, key_id = np.unique(keys, return_inverse=True)
+    _, cell_id = np.unique(cell, return_inverse=True)
+    assert len(np.unique(keys)) == len(np.unique(cell))
+    pairs = np.unique(np.stack([key_id.ravel(), cell_id.ravel()], 1), axis=0)
+    assert len(pairs) == len(np.unique(keys))  # a bijection between keys and cells
+    blocks = len(np.unique(np.floor_divide(vox, 8), axis=0))
+    assert blocks > 600 and cell.max() < blocks * 8 ** 3

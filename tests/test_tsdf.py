@@ -309,3 +309,50 @@ def test_frontiers_are_unseen_voxels_next_to_seen_free_ones(planar):
     assert len(expected) > 20
     key = lambda p: set(map(tuple, np.round(p / tsdf.voxel_size).astype(np.int64)))
     assert key(found) == key(expected) and len(found) == len(expected)
+
+
+@pytest.mark.parametrize("planar", [False, True])
+def test_block_culling_changes_no_voxel(planar, monkeypatch):
+    """The integration visits only the blocks that the frustum and depth bounds let
+    through (candidate blocks, their modes and per-block depth bounds).  Integrating
+    with every block of the frustum's bounding box in full mode, without depth
+    bounds, must give exactly the same map."""
+    from volexplore import _kernels as K
+    from volexplore.mapping import scripted_views
+    from volexplore.se3 import se3_exp
+
+    scene = vx.Scene.load("circles") if planar else vx.Scene.load("office")
+    rng = np.random.default_rng(3)
+    if planar:
+        sensor = vx.RowSensor(90, 120.0, min_range=0.3, max_range=4.0)
+        make = lambda: vx.GaussianTSDF(VOXEL, trunc_pos=0.3, slice_height=scene.slice_height)
+        poses = [scene.free_start(0.3) @ se3_exp(np.r_[0, 0, 0, 0, 0, yaw]) @ T_BODY_CAMERA
+                 for yaw in (0.0, 2.0, 4.0)]
+    else:
+        sensor = vx.PinholeCamera.from_fov(80, 60, 58.0, min_range=0.5, max_range=4.5)
+        make = lambda: vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+        poses = scripted_views(scene, 4)
+    frames = [scene.render_depth(sensor, T, rng=rng) for T in poses]
+    culled = make()
+    for depth, T in zip(frames, poses):
+        culled.integrate(depth, sensor, T)
+
+    def every_block(self, kind, params, sensor, pose, rot, trans, depth2d, tiles, z_max):
+        reach = sensor.max_range * 1.5 + self.trunc_neg
+        lo = np.floor((pose[:3, 3] - reach) / self.block_size).astype(np.int32)
+        hi = np.floor((pose[:3, 3] + reach) / self.block_size).astype(np.int32)
+        grid = np.stack(np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi)], indexing="ij"), -1)
+        keys = grid.reshape(-1, 3).astype(np.int32)
+        depth = np.tile([-np.inf, np.inf], (len(keys), 1))
+        return keys, np.full(len(keys), K.FULL, np.uint8), depth
+
+    monkeypatch.setattr(vx.GaussianTSDF, "_candidate_keys", every_block)
+    full = make()
+    for depth, T in zip(frames, poses):
+        full.integrate(depth, sensor, T)
+    assert full.num_blocks > culled.num_blocks
+    a, b = culled.voxels(), full.voxels()
+    order_a, order_b = np.lexsort(a[0].T), np.lexsort(b[0].T)
+    assert len(a[0]) == len(b[0]) > 1000
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x[order_a], y[order_b])

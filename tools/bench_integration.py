@@ -21,15 +21,14 @@ import volexplore as vx
 from volexplore.mapping import Open3DNativeTSDF, scripted_views
 
 
-def median_ms(fn, frames, poses, camera, repeats):
+def pass_ms(target, frames, poses, camera) -> list[float]:
+    """Milliseconds per frame of one pass of all frames into a new map."""
     per_frame = []
-    for _ in range(repeats):
-        target = fn()
-        for depth, T in zip(frames, poses):
-            t0 = time.perf_counter()
-            target.integrate(depth, camera, T)
-            per_frame.append((time.perf_counter() - t0) * 1000.0)
-    return statistics.median(per_frame)
+    for depth, T in zip(frames, poses):
+        t0 = time.perf_counter()
+        target.integrate(depth, camera, T)
+        per_frame.append((time.perf_counter() - t0) * 1000.0)
+    return per_frame
 
 
 def main() -> None:
@@ -41,7 +40,7 @@ def main() -> None:
     voxel, trunc_pos = 0.05, 0.3
     poses = scripted_views(scene, args.frames)
     print(f"{args.frames} frames of the office, {voxel * 100:.0f} cm voxels, trunc {trunc_pos} m, "
-          f"median of {args.repeats} passes")
+          f"median of {args.repeats} alternating passes each")
     print(f"{'resolution':>10}  {'GaussianTSDF ms':>15}  {'Open3D native ms':>16}  {'ratio':>6}")
     for width, height in ((640, 480), (320, 240)):
         camera = vx.PinholeCamera.from_fov(width, height, 58.0, 45.0)
@@ -49,8 +48,12 @@ def main() -> None:
         frames = [scene.render_depth(camera, T, rng=rng) for T in poses]
         # Warm up the JIT-compiled kernels outside the timing.
         vx.GaussianTSDF(voxel, trunc_pos=trunc_pos).integrate(frames[0], camera, poses[0])
-        ours = median_ms(lambda: vx.GaussianTSDF(voxel, trunc_pos=trunc_pos), frames, poses, camera, args.repeats)
-        native = median_ms(lambda: Open3DNativeTSDF(voxel, trunc_pos), frames, poses, camera, args.repeats)
+        # Passes alternate between the two, so that both see the same machine load.
+        ours, native = [], []
+        for _ in range(args.repeats):
+            ours += pass_ms(vx.GaussianTSDF(voxel, trunc_pos=trunc_pos), frames, poses, camera)
+            native += pass_ms(Open3DNativeTSDF(voxel, trunc_pos), frames, poses, camera)
+        ours, native = statistics.median(ours), statistics.median(native)
         print(f"{width}x{height:<6}  {ours:15.2f}  {native:16.2f}  {ours / native:6.2f}")
 
 

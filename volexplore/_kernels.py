@@ -157,19 +157,24 @@ def depth_tiles(depth2d, free_range):
 @njit(cache=True, error_model="numpy")
 def _tile_row(depth2d, free_range, ti, tmin, tmax, tall):
     h, w = depth2d.shape
-    for r in range(ti * TILE, min(h, (ti + 1) * TILE)):
-        for c in range(w):
-            d = depth2d[r, c]
-            tj = c // TILE
-            if d == np.inf:
-                d = free_range
-            if d == d and d != -np.inf:
-                if d < tmin[ti, tj]:
-                    tmin[ti, tj] = d
-                if d > tmax[ti, tj]:
-                    tmax[ti, tj] = d
-            else:
-                tall[ti, tj] = False
+    r0, r1 = ti * TILE, min(h, (ti + 1) * TILE)
+    for tj in range(tmin.shape[1]):
+        lo = np.float32(np.inf)
+        hi = np.float32(-np.inf)
+        every = True
+        for r in range(r0, r1):
+            for c in range(tj * TILE, min(w, (tj + 1) * TILE)):
+                d = depth2d[r, c]
+                if d == np.inf:
+                    d = free_range
+                if d == d and d != -np.inf:
+                    lo = min(lo, d)
+                    hi = max(hi, d)
+                else:
+                    every = False
+        tmin[ti, tj] = lo
+        tmax[ti, tj] = hi
+        tall[ti, tj] = every
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -241,6 +246,18 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
     block_depth = np.zeros((nx * ny * nz, 2), dtype=np.float64)  # nearest, farthest depth over the footprint
     count = 0
     half_voxel = 0.5 * voxel_size
+    # A cheap first test on each block's bounding sphere: behind the sensor, beyond the
+    # farthest depth, or (camera) wholly outside one side plane of the view frustum.
+    radius = 0.5 * math.sqrt(3.0) * block_size
+    z_far = tmax.max() + trunc_neg
+    planes = np.zeros((4, 3))  # unit normals (x, y, z) of the side planes, pointing inwards
+    if kind == PINHOLE:
+        planes[0, 0], planes[0, 2] = params[0], params[2]  # u >= 0
+        planes[1, 0], planes[1, 2] = -params[0], w - 1.0 - params[2]  # u <= w - 1
+        planes[2, 1], planes[2, 2] = params[1], params[3]  # v >= 0
+        planes[3, 1], planes[3, 2] = -params[1], h - 1.0 - params[3]  # v <= h - 1
+        for k in range(4):
+            planes[k] /= math.sqrt(planes[k, 0] ** 2 + planes[k, 1] ** 2 + planes[k, 2] ** 2)
     for bx in range(key_lo[0], key_hi[0] + 1):
         for by in range(key_lo[1], key_hi[1] + 1):
             for bz in range(key_lo[2], key_hi[2] + 1):
@@ -249,6 +266,20 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
                 hi_z_world = bz * block_size + block_size - half_voxel
                 if hi_z_world < layer_lo or lo_z_world > layer_hi:
                     continue
+                px = (bx + 0.5) * block_size - half_voxel
+                py = (by + 0.5) * block_size - half_voxel
+                pz = (bz + 0.5) * block_size - half_voxel
+                sx = rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz + trans[0]
+                sy = rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz + trans[1]
+                sz = rot[2, 0] * px + rot[2, 1] * py + rot[2, 2] * pz + trans[2]
+                if sz + radius <= 0.0 or sz - radius > z_far:
+                    continue
+                if kind == PINHOLE and (
+                        planes[0, 0] * sx + planes[0, 2] * sz < -radius
+                        or planes[1, 0] * sx + planes[1, 2] * sz < -radius
+                        or planes[2, 1] * sy + planes[2, 2] * sz < -radius
+                        or planes[3, 1] * sy + planes[3, 2] * sz < -radius):
+                    continue  # no voxel of it projects into the image
                 (c0, c1, r0, r1, inside, behind, zmin, zmax, ymin, ymax) = box_footprint(
                     kind, params, rot, trans, bx * block_size - half_voxel, by * block_size - half_voxel,
                     bz * block_size - half_voxel, block_size, block_size, block_size, w, h)

@@ -551,20 +551,13 @@ def _block_of(key, sh):
 @njit(cache=True, error_model="numpy")
 def _accumulator_cells(keys, res):
     """A dense accumulator index for every measurement's voxel key: blocks get
-    consecutive ids as they first appear (one small hash over blocks; measurements
-    come block by block, so the last block is usually the one), and a voxel's cell is
-    ``block id * res^3 + its offset in the block``."""
+    consecutive ids as they first appear (one small hash over blocks, grown as
+    needed; measurements come block by block, so the last block is usually the
+    one), and a voxel's cell is ``block id * res^3 + its offset in the block``."""
     sh = _shift(res)
     m = res - 1
     n = keys.shape[0]
-    runs = 1  # block changes along the list: an upper bound on the distinct blocks
-    for e in range(1, n):
-        if _block_of(keys[e], sh) != _block_of(keys[e - 1], sh):
-            runs += 1
-    cap = 1
-    while cap < 2 * runs:
-        cap *= 2
-    mask = cap - 1
+    cap = 1024
     bkeys = np.empty(cap, dtype=np.int64)
     bids = np.full(cap, -1, dtype=np.int64)
     cell = np.empty(n, dtype=np.int64)
@@ -574,22 +567,46 @@ def _accumulator_cells(keys, res):
     m21 = (1 << 21) - 1
     for e in range(n):
         k = keys[e]
-        ux = (k >> 42) & m21
-        uy = (k >> 21) & m21
-        uz = k & m21
         block = _block_of(k, sh)
         if block != last_block:
-            slot = ((block * 0x9E3779B97F4A7C15) >> 17) & mask
-            while bids[slot] >= 0 and bkeys[slot] != block:
-                slot = (slot + 1) & mask
+            if 2 * (n_ids + 1) > cap:  # keep the load at most 1/2: rehash into twice the size
+                bkeys, bids = _grow_block_hash(bkeys, bids)
+                cap = bids.shape[0]
+            slot = _block_slot_in(bkeys, bids, block)
             if bids[slot] < 0:
                 bkeys[slot] = block
                 bids[slot] = n_ids
                 n_ids += 1
             last_block = block
             last_id = bids[slot]
+        ux = (k >> 42) & m21
+        uy = (k >> 21) & m21
+        uz = k & m21
         cell[e] = (last_id << (3 * sh)) | (((uz & m) * res + (uy & m)) * res + (ux & m))
     return cell
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _block_slot_in(bkeys, bids, block):
+    """The slot of ``block`` in the open-addressing hash ``bkeys``/``bids`` (its own, or the empty one it would take)."""
+    mask = bids.shape[0] - 1
+    slot = ((block * 0x9E3779B97F4A7C15) >> 17) & mask
+    while bids[slot] >= 0 and bkeys[slot] != block:
+        slot = (slot + 1) & mask
+    return slot
+
+
+@njit(cache=True, error_model="numpy")
+def _grow_block_hash(bkeys, bids):
+    cap = 2 * bids.shape[0]
+    new_keys = np.empty(cap, dtype=np.int64)
+    new_ids = np.full(cap, -1, dtype=np.int64)
+    for i in range(bids.shape[0]):
+        if bids[i] >= 0:
+            slot = _block_slot_in(new_keys, new_ids, bkeys[i])
+            new_keys[slot] = bkeys[i]
+            new_ids[slot] = bids[i]
+    return new_keys, new_ids
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -32,7 +32,10 @@ class PlannerConfig:
 
     horizon: int = 3  #: T, the minimum planning horizon in primitives
     max_horizon: int = 12  #: the horizon extension stops here
-    info_min: float = 1.0  #: INFOMIN, nats: extend the horizon while the best value is at most this
+    #: INFOMIN, nats: extend the horizon while the best value is at most this.  The paper gives no
+    #: value; it should exceed what re-viewing mapped surfaces yields, which grows with the rays of
+    #: the planning sensor (the 2D scenes use 200: see their explore.toml)
+    info_min: float = 1.0
     sigma0: float = 1.0  #: pseudo-prior standard deviation of unseen voxels (Sec. V), m; the paper: 0.001
     branch_and_bound: bool = True  #: prune branches that cannot beat the best path (same result)
     prune_distance: float = 0.2  #: overlap pruning: position cell of a node, m

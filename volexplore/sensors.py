@@ -191,7 +191,8 @@ def check_depth(depth: np.ndarray, sensor: Sensor, name: str = "depth") -> np.nd
         raise InputError(f"{name} must have dtype float32 or float64 (metres), got {depth.dtype}")
     if depth.shape != sensor.shape:
         raise InputError(f"{name} has shape {depth.shape}, but the sensor produces {sensor.shape}")
-    finite = np.isfinite(depth)
-    if np.any(depth[finite] < 0):
-        raise InputError(f"{name} contains negative depths")
+    # (depth < 0) is cheap and rarely true; only then tell -inf (allowed) from the rest.
+    with np.errstate(invalid="ignore"):
+        if np.less(depth, 0).any() and ((depth < 0) & (depth > -np.inf)).any():
+            raise InputError(f"{name} contains negative depths")
     return np.ascontiguousarray(depth, dtype=np.float32)

@@ -150,6 +150,7 @@ class GaussianTSDF:
         )
         self._views: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._capacity = -1
+        self._map_view: MapView | None = None  # built on demand, dropped by every change of the map
 
     # ------------------------------------------------------------------ storage
     @property
@@ -182,7 +183,9 @@ class GaussianTSDF:
         return self._views
 
     def _allocate(self, keys: np.ndarray) -> np.ndarray:
-        """Buffer indices of the blocks ``keys`` (M, 3), allocating (and clearing) new ones."""
+        """Buffer indices of the blocks ``keys`` (M, 3), allocating (and clearing) new ones.
+        Every change of the map goes through here first."""
+        self._map_view = None
         hashmap = self._grid.hashmap()
         keys = np.ascontiguousarray(keys, dtype=np.int32)
         buf, found = hashmap.find(o3c.Tensor.from_numpy(keys))
@@ -207,7 +210,13 @@ class GaussianTSDF:
         return keys, buf
 
     def view(self) -> MapView:
-        """A :class:`MapView` of the current map (invalidated by the next integration)."""
+        """A :class:`MapView` of the current map (invalidated by the next integration).
+        The planner, the frontiers and the coverage of one step share it."""
+        if self._map_view is None:
+            self._map_view = self._build_view()
+        return self._map_view
+
+    def _build_view(self) -> MapView:
         keys, buf = self._active()
         mean, precision, state = self._buffers()
         if len(keys) == 0:
@@ -363,7 +372,7 @@ class GaussianTSDF:
         return flat, found
 
     def voxels(self, state: VoxelState | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """All allocated voxels (optionally only those in ``state``):
+        """All voxels the map knows (seen free or TSDF; optionally only those in ``state``):
         ``(centres (N, 3), mean (N,), variance (N,), state (N,))``; mean and
         variance are NaN outside ``TSDF`` voxels."""
         keys, buf = self._active()
