@@ -348,22 +348,14 @@ def _band_one(v, kind, params, poses, depth, img_h, img_w, blocks, num_blocks, o
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def compact(starts, counts, keys, prior, meas):
-    """Copy each view's ``counts[v]`` entries from ``starts[v]`` into contiguous arrays, in view order."""
-    n_views = counts.shape[0]
-    offsets = np.zeros(n_views + 1, dtype=np.int64)
-    for v in range(n_views):
-        offsets[v + 1] = offsets[v] + counts[v]
-    out_keys = np.empty(offsets[n_views], dtype=np.int64)
-    out_prior = np.empty(offsets[n_views], dtype=np.float64)
-    out_meas = np.empty(offsets[n_views], dtype=np.float64)
-    for v in prange(n_views):
+def pack(starts, counts, keys, prior, meas, dest, out_keys, out_prior, out_meas):
+    """Copy each view's ``counts[v]`` entries from ``starts[v]`` of the workspace to ``dest[v]`` of the output."""
+    for v in prange(counts.shape[0]):
         s = starts[v]
-        o = offsets[v]
+        o = dest[v]
         out_keys[o:o + counts[v]] = keys[s:s + counts[v]]
         out_prior[o:o + counts[v]] = prior[s:s + counts[v]]
         out_meas[o:o + counts[v]] = meas[s:s + counts[v]]
-    return out_keys, out_prior, out_meas
 
 
 @njit(cache=True, error_model="numpy")

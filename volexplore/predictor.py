@@ -89,22 +89,12 @@ class MeasurementPredictor:
         self._view = self.tsdf.view()
 
     def predict(self, poses: np.ndarray) -> PredictedViews:
-        """Predicted measurements of views from ``poses`` (V, 4, 4) world-from-sensor."""
+        """Predicted measurements of views from ``poses`` (V, 4, 4) world-from-sensor:
+        the depths of every view (eq. 12-13), then the band measurements (eq. 14) chunk
+        by chunk through a reused workspace, packed into the result as they come."""
         if self._view is None:
             self.refresh()
         poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 4, 4)
-        parts = [self._predict_chunk(poses[start:start + self.chunk]) for start in range(0, len(poses), self.chunk)]
-        if not parts:
-            empty = np.zeros(0)
-            return PredictedViews(np.zeros((0, len(self.rays))), np.zeros((0, len(self.rays)), np.uint8),
-                                  np.zeros(1, np.int64), empty.astype(np.int64), empty, empty, empty)
-        depth, kind, keys, prior, meas, counts, gain = (np.concatenate([p[i] for p in parts]) for i in range(7))
-        offsets = np.zeros(len(counts) + 1, dtype=np.int64)
-        np.cumsum(counts, out=offsets[1:])
-        return PredictedViews(depth, kind, offsets, keys, prior, meas, gain)
-
-    def _predict_chunk(self, poses: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Depths (eq. 12-13), then the band measurements (eq. 14) of a batch of views."""
         view, t = self._view, self.tsdf
         layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
         depth, kind, blocks, num_blocks = P.predict_depths(
@@ -112,19 +102,29 @@ class MeasurementPredictor:
             view.block_resolution, view.voxel_size, view.mean, view.precision, view.state, self.lo, self.hi,
             self.sensor.min_range, self.sensor.max_range, t.trunc_pos, t.trunc_neg, layer_z, self.block_lo,
             self.block_n, self.max_blocks)
-        # Each view may write at most every voxel of its blocks.
+        # Each view may write at most every voxel of its blocks: the result is allocated for
+        # that bound (its pages are only touched where measurements land).
         bound = np.zeros(len(poses) + 1, dtype=np.int64)
         np.cumsum(num_blocks * self.voxels_per_block, out=bound[1:])
-        if len(self._work[0]) < bound[-1]:  # a workspace reused across calls (no page faults)
-            self._work = tuple(np.empty(int(bound[-1] * 1.25), dtype=d) for d in (np.int64, np.float64, np.float64))
-        keys, prior, meas = self._work
+        keys, prior, meas = (np.empty(int(bound[-1]), dtype=d) for d in (np.int64, np.float64, np.float64))
+        offsets = np.zeros(len(poses) + 1, dtype=np.int64)
+        gain = np.zeros(len(poses))
         img_h, img_w = (int(self.params[5]), int(self.params[4])) if self.kind == PINHOLE else (1, len(self.rays))
-        counts, gain = P.band_measurements(
-            self.kind, self.params, poses, depth, img_h, img_w, blocks, num_blocks, bound, self.block_lo,
-            self.block_n, view.key_origin, view.table, view.block_resolution, view.voxel_size, view.mean,
-            view.precision, view.state, self.lo, self.hi, t.trunc_pos, t.trunc_neg, t.taper_eps,
-            float(self.sensor.noise_coeff), t.depth_jump, self.sigma0 ** 2, layer_z, keys, prior, meas)
-        return (depth, kind) + P.compact(bound, counts, keys, prior, meas) + (counts, gain)
+        for a in range(0, len(poses), self.chunk):
+            b = min(a + self.chunk, len(poses))
+            local = bound[a:b + 1] - bound[a]
+            if len(self._work[0]) < local[-1]:  # a workspace reused across calls (no page faults)
+                self._work = tuple(np.empty(int(local[-1] * 1.25), dtype=d) for d in (np.int64, np.float64, np.float64))
+            counts, gain[a:b] = P.band_measurements(
+                self.kind, self.params, poses[a:b], depth[a:b], img_h, img_w, blocks[a:b], num_blocks[a:b], local,
+                self.block_lo, self.block_n, view.key_origin, view.table, view.block_resolution, view.voxel_size,
+                view.mean, view.precision, view.state, self.lo, self.hi, t.trunc_pos, t.trunc_neg, t.taper_eps,
+                float(self.sensor.noise_coeff), t.depth_jump, self.sigma0 ** 2, layer_z, *self._work)
+            np.cumsum(counts, out=offsets[a + 1:b + 1])
+            offsets[a + 1:b + 1] += offsets[a]
+            P.pack(local, counts, *self._work, offsets[a:b], keys, prior, meas)
+        total = int(offsets[-1])
+        return PredictedViews(depth, kind, offsets, keys[:total], prior[:total], meas[:total], gain)
 
     def known_free(self, points: np.ndarray, radius: float, body: np.ndarray | None = None) -> np.ndarray:
         """Whether the robot (a ball of ``radius``) may stand at each point (N, 3); see
