@@ -356,3 +356,23 @@ def test_block_culling_changes_no_voxel(planar, monkeypatch):
     assert len(a[0]) == len(b[0]) > 1000
     for x, y in zip(a, b):
         np.testing.assert_array_equal(x[order_a], y[order_b])
+
+
+def test_view_and_mesh_follow_every_change_of_the_map():
+    """view() and extract_mesh() are built once per state of the map: every integration
+    and every mark_free must drop them, and a caller's edits of a mesh stay its own."""
+    cam = small_camera()
+    tsdf = vx.GaussianTSDF(VOXEL)
+    tsdf.integrate(wall(cam, 2.0), cam, np.eye(4))
+    view, mesh = tsdf.view(), tsdf.extract_mesh()
+    assert tsdf.view() is view and len(mesh.triangles) > 0
+    np.asarray(mesh.vertices)[:] = 0.0  # the caller's copy
+    assert np.abs(np.asarray(tsdf.extract_mesh().vertices)[:, 2] - 2.0).max() < VOXEL
+    turned = np.eye(4)
+    turned[:3, :3] = np.array([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]])  # looking along +x
+    tsdf.integrate(wall(cam, 2.0), cam, turned)
+    assert tsdf.view() is not view
+    assert len(tsdf.extract_mesh().triangles) > len(mesh.triangles)
+    view = tsdf.view()
+    tsdf.mark_free(np.array([[0.0, 0.0, -1.0]]), 0.3)
+    assert tsdf.view() is not view

@@ -125,15 +125,14 @@ class ReconstructionQuality:
 
 
 def reconstruction_quality(tsdf, scene: Scene, observable_surface: np.ndarray, *, num_samples: int = 100_000,
-                           seed: int = 0, mesh: o3d.geometry.TriangleMesh | None = None) -> ReconstructionQuality:
+                           seed: int = 0) -> ReconstructionQuality:
     """Accuracy and completeness of ``tsdf``'s extracted surface (Open3D marching cubes at
     the zero crossing of the mean) against ``scene``: accuracy is the mean distance of
     ``num_samples`` area samples of the extracted surface to the ground-truth mesh;
     completeness the fraction of ``observable_surface`` (ground-truth surface points that
     the robot could observe at all, :class:`~volexplore.coverage.ObservableSet`) within
-    two voxels of the extracted surface.  ``mesh``: ``tsdf.extract_mesh()`` when the
-    caller already has it."""
-    quality = surface_quality(tsdf.extract_mesh() if mesh is None else mesh, scene, observable_surface, 2.0 * tsdf.voxel_size,
+    two voxels of the extracted surface."""
+    quality = surface_quality(tsdf.extract_mesh(), scene, observable_surface, 2.0 * tsdf.voxel_size,
                               num_samples=num_samples, seed=seed)
     return ReconstructionQuality(quality.accuracy_m, quality.completeness, quality.threshold_m, tsdf.num_blocks,
                                  tsdf.memory_bytes, tsdf.num_seen_cells * tsdf.voxel_size ** 3)

@@ -105,21 +105,11 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
     bar = Progress(config.explore.max_steps, progress)
     trajectory: list[np.ndarray] = []
     quality: list[dict] = []  # 3D: reconstruction quality at the map rate (evaluation only)
-    meshes: dict[int, o3d.geometry.TriangleMesh] = {}
-
-    def surface(step: int) -> o3d.geometry.TriangleMesh:
-        """The map's extracted surface after ``step`` (the map changes once per step):
-        the recording, the quality and ``--save-mesh`` share one extraction."""
-        if step not in meshes:
-            meshes.clear()
-            meshes[step] = explorer.tsdf.extract_mesh()
-        return meshes[step]
 
     def evaluate(step: int) -> None:
         if explorer.two_d or (quality and quality[-1]["step"] == step):
             return
-        q = reconstruction_quality(explorer.tsdf, scene, observable.surface_points, seed=config.seed,
-                                   mesh=surface(step))
+        q = reconstruction_quality(explorer.tsdf, scene, observable.surface_points, seed=config.seed)
         quality.append({"step": step, "sim_time_s": explorer.sim_time, **q.metrics()})
         if recorder:
             recorder.log_metrics(step, explorer.sim_time, q.metrics())
@@ -133,7 +123,7 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
             trajectory.append(rec.T_world_body[:3, 3].copy())
             bar.update(rec)
             if recorder:
-                _log_step(recorder, explorer, rec, plan, depth, np.array(trajectory), surface)
+                _log_step(recorder, explorer, rec, plan, depth, np.array(trajectory))
             if rec.step % config.explore.map_log_every == 0:
                 evaluate(rec.step)
 
@@ -145,7 +135,7 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
         bar.close()
         if recorder:
             if result is not None and result.steps:
-                _log_map(recorder, explorer, surface, result.steps[-1].step)
+                _log_map(recorder, explorer, result.steps[-1].step)
                 recorder.log_text(f"stopped: {result.stop_reason}")
             recorder.close()
             print(f"recording written to {record}", file=sys.stderr)
@@ -159,7 +149,7 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
     if save_map:
         out["map_file"] = str(explorer.tsdf.save(save_map))
     if save_mesh:
-        mesh = surface(result.steps[-1].step) if result.steps else explorer.tsdf.extract_mesh()
+        mesh = explorer.tsdf.extract_mesh()
         if not o3d.io.write_triangle_mesh(str(save_mesh), mesh):
             raise VolexploreError(f"cannot write mesh file {save_mesh}")
         out["mesh_file"] = str(save_mesh)
@@ -189,23 +179,21 @@ def _stop_on_sigint(explorer: Explorer):
         signal.signal(signal.SIGINT, previous)
 
 
-def _log_map(recorder: Recorder, explorer: Explorer, surface, step: int) -> None:
-    """The map after ``step``: 2D images of the slice, or in 3D its extracted surface
-    (``surface(step)``) and the TSDF voxels."""
+def _log_map(recorder: Recorder, explorer: Explorer, step: int) -> None:
     tsdf = explorer.tsdf
     lo, hi = explorer.bounds
     if explorer.two_d:
         mean, var, state, extent = tsdf.slice_grid(lo, hi)
         recorder.log_map_2d(mean, var, state, extent)
     else:
-        mesh = surface(step)
+        mesh = tsdf.extract_mesh()
         centres, _, var, _ = tsdf.voxels(VoxelState.TSDF)
         recorder.log_map_3d(np.asarray(mesh.vertices), np.asarray(mesh.triangles), centres, var)
     recorder.log_frontiers(tsdf.frontiers(lo, hi))
 
 
 def _log_step(recorder: Recorder, explorer: Explorer, rec: StepRecord, plan: Plan | None, depth: np.ndarray,
-              trajectory: np.ndarray, surface) -> None:
+              trajectory: np.ndarray) -> None:
     metrics = {"entropy": rec.entropy, "average_entropy": rec.average_entropy, "tsdf_cells": rec.tsdf_cells,
                "seen_cells": rec.seen_cells, "coverage": rec.coverage, "path_length_m": rec.path_length_m}
     if plan is not None:
@@ -228,4 +216,4 @@ def _log_step(recorder: Recorder, explorer: Explorer, rec: StepRecord, plan: Pla
     if rec.step % every == 0:  # big entities are logged at the map rate to keep files small
         if plan is not None:
             recorder.log_plan(plan.tree_segments(), plan.best_path[:, :3, 3])
-        _log_map(recorder, explorer, surface, rec.step)
+        _log_map(recorder, explorer, rec.step)

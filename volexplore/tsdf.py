@@ -150,7 +150,10 @@ class GaussianTSDF:
         )
         self._views: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._capacity = -1
-        self._map_view: MapView | None = None  # built on demand, dropped by every change of the map
+        # Built on demand and dropped by every change of the map (see _allocate): one step's
+        # planner, frontiers and coverage share the view; its recording, quality and saved mesh the mesh.
+        self._map_view: MapView | None = None
+        self._mesh: o3d.geometry.TriangleMesh | None = None
 
     # ------------------------------------------------------------------ storage
     @property
@@ -186,6 +189,7 @@ class GaussianTSDF:
         """Buffer indices of the blocks ``keys`` (M, 3), allocating (and clearing) new ones.
         Every change of the map goes through here first."""
         self._map_view = None
+        self._mesh = None
         hashmap = self._grid.hashmap()
         keys = np.ascontiguousarray(keys, dtype=np.int32)
         buf, found = hashmap.find(o3c.Tensor.from_numpy(keys))
@@ -210,8 +214,7 @@ class GaussianTSDF:
         return keys, buf
 
     def view(self) -> MapView:
-        """A :class:`MapView` of the current map (invalidated by the next integration).
-        The planner, the frontiers and the coverage of one step share it."""
+        """A :class:`MapView` of the current map (invalidated by the next integration)."""
         if self._map_view is None:
             self._map_view = self._build_view()
         return self._map_view
@@ -456,12 +459,15 @@ class GaussianTSDF:
 
     # ------------------------------------------------------------------ outputs
     def extract_mesh(self) -> o3d.geometry.TriangleMesh:
-        """Triangle mesh of the zero crossing of the mean (marching cubes over TSDF voxels)."""
-        if self.num_blocks == 0:
-            return o3d.geometry.TriangleMesh()
-        # Only TSDF voxels have a positive weight (precision); everything else is skipped.
-        mesh = self._grid.extract_triangle_mesh(weight_threshold=1e-30).to_legacy()
-        return mesh
+        """Triangle mesh of the zero crossing of the mean (marching cubes over TSDF voxels);
+        a copy of the one extraction per state of the map."""
+        if self._mesh is None:
+            if self.num_blocks == 0:
+                self._mesh = o3d.geometry.TriangleMesh()
+            else:
+                # Only TSDF voxels have a positive weight (precision); everything else is skipped.
+                self._mesh = self._grid.extract_triangle_mesh(weight_threshold=1e-30).to_legacy()
+        return o3d.geometry.TriangleMesh(self._mesh)
 
     def save(self, path: str | Path) -> Path:
         """Write the whole map (configuration and every allocated block) to one ``.npz`` file."""
