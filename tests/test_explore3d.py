@@ -51,10 +51,10 @@ def test_short_3d_exploration_of_a_mesh_file(tmp_path, given):
     extra = "\n[explore]\nbounds_min = [0.0, 0.0, 0.0]\nbounds_max = [6.0, 4.0, 2.0]\nstart = [1.5, 1.2, 0.6, 0.5]\n"
     config.write_text(SMALL + (extra if given else ""))
     rrd, summary, mesh = tmp_path / "run.rrd", tmp_path / "run.json", tmp_path / "map.ply"
-    assert main(["explore", str(scene), "--config", str(config), "--steps", "6", "--record", str(rrd),
+    assert main(["explore", str(scene), "--config", str(config), "--steps", "40", "--record", str(rrd),
                  "--summary", str(summary), "--save-mesh", str(mesh), "--quiet"]) == 0
     data = json.loads(summary.read_text())
-    assert data["mode"] == "3d" and data["steps"] == 6
+    assert data["mode"] == "3d" and data["steps"] == 40 and data["look_around_steps"] <= 32
     # Entropy (a sum of 1/2 log(2 pi e sigma^2) over TSDF cells, negative for cm-level
     # variances) falls as the map grows and sharpens; coverage rises.
     assert data["entropy"][-1] < data["entropy"][0]

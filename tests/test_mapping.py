@@ -13,7 +13,7 @@ def test_office_reconstruction_accuracy_and_completeness():
     poses = scripted_views(scene, 20)
     tsdf = vx.GaussianTSDF(0.05, trunc_pos=0.3)
     result = map_views(scene, camera, poses, tsdf, np.random.default_rng(0))
-    ours, native = result.quality, result.native_quality
+    ours, native = result.quality, result.native_quality[0.5]  # Open3D at its best: observed once
     assert ours.num_observed > 1000
     assert ours.accuracy_m <= 0.5 * tsdf.voxel_size  # mean distance within half a voxel
     assert ours.completeness >= 0.90  # of the observed surface, within two voxels

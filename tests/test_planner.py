@@ -167,19 +167,87 @@ def test_overlap_pruning_keeps_one_node_per_pose_cell():
 
 
 
-def test_strict_clearance_keeps_the_radius_between_voxel_centres():
-    """A wall at z = 2.01 (noise-free views): with the strict check no admissible position
-    is nearer to it than the robot radius; the plain rule of Sec. VI, judged at voxel
-    centres, admits positions up to about half a voxel nearer."""
+def test_clearance_rule_keeps_the_radius_from_a_wall_between_voxel_centres():
+    """A wall at z = 2.01 (noise-free views, off the voxel-centre planes).  The rule
+    mu_v + e >= radius keeps the radius itself from the wall at any position, not only
+    at voxel centres (the old centre-voxel rule admitted positions up to half a voxel
+    nearer); the strict rule adds its sampling margin 2 s^2 / radius."""
     tsdf, _ = wall_map(2.01)
     z = np.arange(1.5, 1.95, 0.001)
     pts = np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=1)
-    for strict in (True, False):
+    s = 0.5 * math.sqrt(3.0) * VOXEL
+    for strict, need in ((False, 0.2), (True, 0.2 + 2 * s * s / 0.2)):
         pred = MeasurementPredictor(tsdf, vx.RowSensor(10, 60.0), sigma0=1.0, bounds=BOUNDS, strict_clearance=strict)
         ok = pred.known_free(pts, 0.2)
         assert ok[:100].all()  # 0.3 m and more from the wall: known free
         clearance = (2.01 - z[ok]).min()
-        if strict:
-            assert clearance >= 0.2 - 1e-9
-        else:
-            assert 0.2 - 0.5 * 0.05 <= clearance < 0.2
+        assert need - 1e-6 <= clearance <= need + 0.002
+
+
+def test_a_ball_that_overlaps_unknown_space_is_never_admissible():
+    """Positions whose centre voxel is seen free but whose ball reaches outside the
+    camera's frustum (unseen space): not admissible; the same distance from the wall well
+    inside the frustum is."""
+    tsdf, cam = wall_map(2.0)  # 64 x 48, 58 degrees: at z = 1 the frustum ends at x = 0.55
+    pred = MeasurementPredictor(tsdf, cam, sigma0=1.0, bounds=BOUNDS)
+    inside, edge = np.array([[0.1, 0.0, 1.0]]), np.array([[0.45, 0.0, 1.0]])
+    assert pred.known_free(inside, 0.2)[0]
+    assert tsdf.query(edge)[2][0] == vx.VoxelState.SEEN_FREE  # its own voxel is known free
+    assert not pred.known_free(edge, 0.2)[0]  # but part of its ball was never seen
+    assert pred.known_free(edge, 0.05)[0]  # a smaller robot fits
+
+
+def test_no_admissible_position_near_a_thin_obstacle_in_unseen_space():
+    """A known free corridor seen by one camera, a 3 cm pole standing just outside its
+    field of view.  Every admissible position keeps the robot radius from every surface
+    (ground truth, evaluation only), and there are admissible positions near the pole."""
+    import open3d as o3d
+
+    from volexplore.scene import _box_mesh
+
+    parts = [_box_mesh((-3, -3, -1.05), (3, 3, -1.0)), _box_mesh((-3, -3, 4.0), (3, 3, 4.05)),  # floor, far wall
+             _box_mesh((0.62, -0.015, 1.0), (0.65, 0.015, 1.03))]  # pole: a thin bar across the corridor's side
+    parts[-1] = _box_mesh((0.62, -1.0, 1.0), (0.65, 1.0, 1.03))
+    mesh = parts[0]
+    for p in parts[1:]:
+        mesh += p
+    scene = vx.Scene.from_mesh(mesh, "pole")
+    cam = vx.PinholeCamera.from_fov(64, 48, 58.0, min_range=0.3, max_range=6.0)
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+    for _ in range(3):
+        tsdf.integrate(scene.render_depth(cam, np.eye(4)), cam, np.eye(4))
+    pred = MeasurementPredictor(tsdf, cam, sigma0=1.0, bounds=BOUNDS)
+    g = np.stack(np.meshgrid(np.arange(-0.6, 0.61, 0.03), [0.0], np.arange(0.6, 1.6, 0.03), indexing="ij"),
+                 -1).reshape(-1, 3)
+    ok = pred.known_free(g, 0.2)
+    assert ok.sum() > 20
+    assert scene.distance(g[ok]).min() >= 0.2 - 1e-6
+    near = np.linalg.norm(g[ok] - [0.63, 0.0, 1.0], axis=1).min()
+    assert near < 0.5
+
+
+@pytest.mark.parametrize("scene_name", ["circles", "furnished"])
+def test_planning_never_reads_the_ground_truth(scene_name, monkeypatch):
+    """The planner, the predictor and the frontier code see only the map: with every
+    ground-truth method of the scene made to raise, a planning step, a prediction and a
+    frontier goal still work."""
+    from volexplore.frontier import FrontierNavigator
+    from volexplore.scene import Scene
+
+    scene = vx.Scene.load(scene_name)
+    cfg = Config()
+    cfg.explore.max_steps = 2
+    cfg.sensor.width, cfg.sensor.height = 80, 60
+    ex = Explorer(scene, cfg)
+    ex.run()
+    for name in ("render_depth", "render_depth_batch", "distance", "occupied", "sample_surface", "free_start"):
+        def forbidden(*args, _name=name, **kwargs):
+            raise AssertionError(f"Scene.{_name} called while planning")
+        monkeypatch.setattr(Scene, name, forbidden)
+    monkeypatch.setattr(scene, "raycasting_scene", None)
+    plan = ex.planner.plan(ex.T_world_body)
+    assert plan.num_nodes > 1
+    ex.predictor.predict(plan.node_poses[1:3] @ T_BODY_CAMERA)
+    navigator = FrontierNavigator(cfg.frontier, ex.predictor, cfg.robot.radius, ex.planner.primitives, ex.two_d)
+    navigator.first_step(plan, ex.tsdf.frontiers(*ex.bounds))
+    assert ex.predictor.known_free(ex.T_world_body[None, :3, 3], cfg.robot.radius, body=ex.T_world_body[:3, 3]).all()

@@ -438,7 +438,7 @@ def test_distance_and_occupied_3d(plane_scene: Scene) -> None:
 
 
 def test_builtin_names() -> None:
-    assert BUILTIN_SCENES == ("intel", "office", "circles", "hallway")
+    assert BUILTIN_SCENES == ("intel", "office", "circles", "hallway", "furnished")
     assert (SCENES_DIR / "intel" / "intel.yaml").is_file()
     assert (SCENES_DIR / "office" / "willowgarage.ply").is_file()
 

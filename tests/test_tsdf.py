@@ -343,7 +343,7 @@ def test_block_culling_changes_no_voxel(planar, monkeypatch):
         hi = np.floor((pose[:3, 3] + reach) / self.block_size).astype(np.int32)
         grid = np.stack(np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi)], indexing="ij"), -1)
         keys = grid.reshape(-1, 3).astype(np.int32)
-        depth = np.tile([-np.inf, np.inf], (len(keys), 1))
+        depth = np.tile([-np.inf, np.inf, np.inf], (len(keys), 1))
         return keys, np.full(len(keys), K.FULL, np.uint8), depth
 
     monkeypatch.setattr(vx.GaussianTSDF, "_candidate_keys", every_block)

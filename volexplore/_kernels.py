@@ -128,6 +128,110 @@ def tapered(zeta2, hk, trunc_neg, taper_eps):
     return zeta2
 
 
+#: Widest stencil (pixels each side) of the incidence estimate.
+INCIDENCE_STENCIL_MAX = 12
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def incidence_factors(kind, params, depth2d, voxel_size, floor):
+    """Per pixel of a (H, W) depth image (the row sensor's is (1, N)), the incidence
+    factor ``c = |n . rho| / |n|`` of its ray ``rho`` (homogeneous, ``e3^T rho = 1``) on the
+    normal ``n`` of the surface it hit, estimated from the depth image alone; at least
+    ``floor``.
+
+    ``c`` is the distance perpendicular to the surface per metre of the z-depth
+    difference ``h`` of eq. (7): ``c h`` is the normal-corrected signed distance that
+    :func:`integrate_blocks` truncates and stores.  ``c = 1`` on a fronto-parallel surface
+    (there ``h`` is the perpendicular distance), ``c = |rho| cos(theta)`` in general,
+    small at grazing incidence.  The surface's tangents are finite differences of the
+    back-projected points over a stencil of about four voxels at the pixel's depth (at
+    least one pixel, at most :data:`INCIDENCE_STENCIL_MAX`), central where the two sides
+    agree and one-sided across a depth discontinuity (the side that moves least).  Pixels
+    without a valid return, or without a valid neighbour on either side, get 1 (eq. 7
+    unchanged)."""
+    h, w = depth2d.shape
+    out = np.ones((h, w), dtype=np.float32)
+    f = params[0] if kind == PINHOLE else 1.0 / params[1]  # pixels per unit of the image plane
+    for r in prange(h):
+        for c in range(w):
+            out[r, c] = _incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor)
+    return out
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _back_project(kind, params, depth2d, r, c):
+    """The sensor-frame point of pixel (r, c) and whether its depth is a valid return."""
+    d = depth2d[r, c]
+    if not (d > 0.0 and d < np.inf):  # NaN, +-inf and 0 are not returns
+        return 0.0, 0.0, 0.0, False
+    if kind == PINHOLE:
+        return d * (c - params[2]) / params[0], d * (r - params[3]) / params[1], d, True
+    return d * math.tan(params[0] + c * params[1]), 0.0, d, True
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _tangent(kind, params, depth2d, r, c, dr, dc, x0, y0, z0):
+    """The surface tangent at pixel (r, c) along the image step (dr, dc): central
+    difference where both sides agree, else the side that moves least."""
+    h, w = depth2d.shape
+    ok_a = ok_b = False
+    xa = ya = za = xb = yb = zb = 0.0
+    if 0 <= r - dr < h and 0 <= c - dc < w:
+        xa, ya, za, ok_a = _back_project(kind, params, depth2d, r - dr, c - dc)
+    if 0 <= r + dr < h and 0 <= c + dc < w:
+        xb, yb, zb, ok_b = _back_project(kind, params, depth2d, r + dr, c + dc)
+    mx, my, mz = x0 - xa, y0 - ya, z0 - za  # backward
+    px, py, pz = xb - x0, yb - y0, zb - z0  # forward
+    if ok_a and ok_b:
+        nm = math.sqrt(mx * mx + my * my + mz * mz)
+        npl = math.sqrt(px * px + py * py + pz * pz)
+        ex, ey, ez = px - mx, py - my, pz - mz
+        if math.sqrt(ex * ex + ey * ey + ez * ez) <= 0.5 * max(nm, npl):
+            return mx + px, my + py, mz + pz, True
+        if nm <= npl:
+            return mx, my, mz, True
+        return px, py, pz, True
+    if ok_a:
+        return mx, my, mz, True
+    if ok_b:
+        return px, py, pz, True
+    return 0.0, 0.0, 0.0, False
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor):
+    x0, y0, z0, ok = _back_project(kind, params, depth2d, r, c)
+    if not ok:
+        return 1.0
+    k = int(4.0 * voxel_size * f / z0 + 0.5)
+    k = min(max(k, 1), INCIDENCE_STENCIL_MAX)
+    ux, uy, uz, ok_u = _tangent(kind, params, depth2d, r, c, 0, k, x0, y0, z0)
+    if not ok_u:
+        return 1.0
+    if kind == PINHOLE:
+        vx, vy, vz, ok_v = _tangent(kind, params, depth2d, r, c, k, 0, x0, y0, z0)
+        if not ok_v:
+            return 1.0
+        nx = uy * vz - uz * vy
+        ny = uz * vx - ux * vz
+        nz = ux * vy - uy * vx
+    else:  # the row's plane: the normal is the tangent turned by 90 degrees about y
+        nx, ny, nz = -uz, 0.0, ux
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if nn <= 0.0:
+        return 1.0
+    return max(floor, abs(nx * x0 + ny * y0 + nz * z0) / (nn * z0))  # |n . rho| / |n|, rho = P / z
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def incidence_at(kind, factors, u, v):
+    """The incidence factor (:func:`incidence_factors`) of the pixel nearest to image
+    coordinates ``(u, v)``."""
+    if kind == PINHOLE:
+        return np.float64(factors[int(v + 0.5), int(u + 0.5)])
+    return np.float64(factors[0, int(u + 0.5)])
+
+
 @njit(cache=True, error_model="numpy")
 def clear_blocks(slots, r3, mean, precision, state):
     """Reset the voxels of newly allocated block slots (Open3D leaves them uninitialised)."""
@@ -139,31 +243,36 @@ def clear_blocks(slots, r3, mean, precision, state):
 
 
 @njit(cache=True, error_model="numpy")
-def depth_tiles(depth2d, free_range):
-    """Per-tile min and max of the valid depths of a (H, W) image, and whether every
-    pixel of the tile is valid.  Tiles without a valid pixel get min=inf, max=-inf.
-    ``+inf`` pixels (REP 117: nothing within range) count as returns at ``free_range``."""
+def depth_tiles(depth2d, factors, free_range):
+    """Per-tile min and max of the valid depths of a (H, W) image, whether every
+    pixel of the tile is valid, and the smallest incidence factor (``factors``, see
+    :func:`incidence_factors`) of the tile.  Tiles without a valid pixel get min=inf,
+    max=-inf.  ``+inf`` pixels (REP 117: nothing within range) count as returns at
+    ``free_range``."""
     h, w = depth2d.shape
     th = (h + TILE - 1) // TILE
     tw = (w + TILE - 1) // TILE
     tmin = np.full((th, tw), np.inf, dtype=np.float32)
     tmax = np.full((th, tw), -np.inf, dtype=np.float32)
     tall = np.ones((th, tw), dtype=np.bool_)
+    tfactor = np.ones((th, tw), dtype=np.float32)
     for ti in range(th):
-        _tile_row(depth2d, free_range, ti, tmin, tmax, tall)
-    return tmin, tmax, tall
+        _tile_row(depth2d, factors, free_range, ti, tmin, tmax, tall, tfactor)
+    return tmin, tmax, tall, tfactor
 
 
 @njit(cache=True, error_model="numpy")
-def _tile_row(depth2d, free_range, ti, tmin, tmax, tall):
+def _tile_row(depth2d, factors, free_range, ti, tmin, tmax, tall, tfactor):
     h, w = depth2d.shape
     r0, r1 = ti * TILE, min(h, (ti + 1) * TILE)
     for tj in range(tmin.shape[1]):
         lo = np.float32(np.inf)
         hi = np.float32(-np.inf)
         every = True
+        cmin = np.float32(1.0)
         for r in range(r0, r1):
             for c in range(tj * TILE, min(w, (tj + 1) * TILE)):
+                cmin = min(cmin, factors[r, c])
                 d = depth2d[r, c]
                 if d == np.inf:
                     d = free_range
@@ -175,6 +284,7 @@ def _tile_row(depth2d, free_range, ti, tmin, tmax, tall):
         tmin[ti, tj] = lo
         tmax[ti, tj] = hi
         tall[ti, tj] = every
+        tfactor[ti, tj] = cmin
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -226,12 +336,14 @@ def box_footprint(kind, params, rot, trans, x0, y0, z0, sx, sy, sz, w, h):
 
 
 @njit(cache=True, error_model="numpy")
-def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo, key_hi,
+def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, tfactor, key_lo, key_hi,
                      block_size, trunc_pos, trunc_neg, layer_lo, layer_hi, voxel_size):
     """Block keys (M, 3) inside ``[key_lo, key_hi]`` that the depth image can touch:
     some voxel of the block projects into the image in front of, or within the
-    negative truncation behind, a measured surface.  ``rot``/``trans`` map world
-    points into the sensor frame.  Conservative: it never misses a block.
+    negative truncation behind, a measured surface (along the ray the negative band
+    reaches ``trunc_neg / c`` at incidence factor ``c``, see :func:`integrate_blocks`).
+    ``rot``/``trans`` map world points into the sensor frame.  Conservative: it never
+    misses a block.
 
     Also returns a mode per block: ``ALL_FREE`` when *every* voxel of it is seen free
     (the block projects wholly inside the image onto valid pixels, all farther than
@@ -243,13 +355,14 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
     nz = key_hi[2] - key_lo[2] + 1
     out = np.empty((nx * ny * nz, 3), dtype=np.int32)
     block_mode = np.zeros(nx * ny * nz, dtype=np.uint8)  # block mode: FULL, ALL_FREE or IN_FRONT
-    block_depth = np.zeros((nx * ny * nz, 2), dtype=np.float64)  # nearest, farthest depth over the footprint
+    # Nearest and farthest depth over the footprint, and the reach of the negative band along its rays.
+    block_depth = np.zeros((nx * ny * nz, 3), dtype=np.float64)
     count = 0
     half_voxel = 0.5 * voxel_size
     # A cheap first test on each block's bounding sphere: behind the sensor, beyond the
     # farthest depth, or (camera) wholly outside one side plane of the view frustum.
     radius = 0.5 * math.sqrt(3.0) * block_size
-    z_far = tmax.max() + trunc_neg
+    z_far = tmax.max() + trunc_neg / tfactor.min()
     planes = np.zeros((4, 3))  # unit normals (x, y, z) of the side planes, pointing inwards
     if kind == PINHOLE:
         planes[0, 0], planes[0, 2] = params[0], params[2]  # u >= 0
@@ -292,15 +405,18 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
                 # Nearest and farthest surface over the footprint (tiles are conservative).
                 dmax = -np.inf
                 dmin = np.inf
+                cmin = 1.0
                 valid = True
                 for ti in range(r0 // TILE, r1 // TILE + 1):
                     for tj in range(c0 // TILE, c1 // TILE + 1):
                         dmax = max(dmax, tmax[ti, tj])
                         dmin = min(dmin, tmin[ti, tj])
+                        cmin = min(cmin, tfactor[ti, tj])
                         valid = valid and tall[ti, tj]
                 if dmax == -np.inf:
                     continue
-                if zmin > dmax + trunc_neg:
+                neg_reach = trunc_neg / cmin
+                if zmin > dmax + neg_reach:
                     continue
                 if zmax + trunc_pos < dmin:
                     # In front of every surface over its footprint: only seen-free marking.
@@ -309,6 +425,7 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
                     block_mode[count] = ALL_FREE if wholly else IN_FRONT
                 block_depth[count, 0] = dmin
                 block_depth[count, 1] = dmax
+                block_depth[count, 2] = neg_reach
                 out[count, 0] = bx
                 out[count, 1] = by
                 out[count, 2] = bz
@@ -317,27 +434,33 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, key_lo
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def integrate_blocks(kind, params, rot, trans, depth2d, keys, block_mode, block_depth, flat_base,
+def integrate_blocks(kind, params, rot, trans, depth2d, factors, keys, block_mode, block_depth, flat_base,
                      mean, precision, state, block_res, voxel_size,
                      trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
                      layer_lo, layer_hi, free_range):
     """Projective association (eq. 6-7) and the Kalman update (eq. 10-11) of every
     voxel of the given blocks.  ``flat_base[b]`` is ``buf_index * block_res^3``.
 
-    Per voxel, with ``h`` the interpolated depth minus the voxel's z-depth (eq. 7):
-    ``h > trunc_pos``: seen free, no SDF value; ``-trunc_neg < h <= trunc_pos``:
-    TSDF update with the measurement variance ``w * zeta^2`` (weight taper of
-    Sec. III-C); ``h <= -trunc_neg``: occluded, untouched.
+    Per voxel, with ``h`` the interpolated depth minus the voxel's z-depth (eq. 7) and
+    ``c`` the incidence factor of its nearest pixel (``factors``, :func:`incidence_factors`),
+    the normal-corrected distance ``d = c h`` (perpendicular to the surface):
+    ``h > trunc_pos``: seen free, no SDF value; ``d > -trunc_neg`` and ``h <= trunc_pos``:
+    TSDF update with the measurement ``d``, its variance ``w * zeta^2`` (eq. 7; the taper
+    ``w`` of Sec. III-C taken at ``d``); ``d <= -trunc_neg``: occluded, untouched.  The
+    projective ``h`` of an oblique ray overstates the distance to the surface by ``1 / c``;
+    truncating ``h`` itself made the negative band only ``c trunc_neg`` thick, which left
+    floors seen at grazing angles without an updated voxel below their zero crossing.
+    ``zeta^2`` is kept unscaled (the variance of ``h``, at least that of ``d``).
     """
     for b in prange(keys.shape[0]):
-        _integrate_block(b, kind, params, rot, trans, depth2d, keys, block_mode, block_depth, flat_base, mean,
+        _integrate_block(b, kind, params, rot, trans, depth2d, factors, keys, block_mode, block_depth, flat_base, mean,
                          precision,
                          state, block_res, voxel_size, trunc_pos, trunc_neg, taper_eps, noise_coeff,
                          depth_jump, layer_lo, layer_hi, free_range)
 
 
 @njit(cache=True, error_model="numpy")
-def _integrate_block(b, kind, params, rot, trans, depth2d, keys, block_mode, block_depth, flat_base, mean,
+def _integrate_block(b, kind, params, rot, trans, depth2d, factors, keys, block_mode, block_depth, flat_base, mean,
                      precision,
                      state, block_res, voxel_size, trunc_pos, trunc_neg, taper_eps, noise_coeff,
                      depth_jump, layer_lo, layer_hi, free_range):
@@ -352,7 +475,7 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, keys, block_mode, blo
             if state[i] == UNKNOWN:
                 state[i] = SEEN_FREE
         return
-    far_limit = block_depth[b, 1] + trunc_neg
+    far_limit = block_depth[b, 1] + block_depth[b, 2]
     near_limit = block_depth[b, 0] - trunc_pos
     ox = keys[b, 0] * block_res
     oy = keys[b, 1] * block_res
@@ -392,17 +515,18 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, keys, block_mode, blo
                     if state[idx] == UNKNOWN:
                         state[idx] = SEEN_FREE
                     continue
-                if hk <= -trunc_neg:
+                dk = hk * incidence_at(kind, factors, u, v)  # normal-corrected: perpendicular to the surface
+                if dk <= -trunc_neg:
                     continue
-                meas_prec = 1.0 / tapered(zeta2, hk, trunc_neg, taper_eps)
+                meas_prec = 1.0 / tapered(zeta2, dk, trunc_neg, taper_eps)
                 if state[idx] != TSDF:
                     # First observation initialises the voxel with the measurement.
-                    mean[idx] = hk
+                    mean[idx] = dk
                     precision[idx] = meas_prec
                     state[idx] = TSDF
                 else:
                     # Kalman update (eq. 10), in the information form of eq. (11).
                     old_prec = np.float64(precision[idx])
                     new_prec = old_prec + meas_prec
-                    mean[idx] = mean[idx] + (hk - mean[idx]) * (meas_prec / new_prec)
+                    mean[idx] = mean[idx] + (dk - mean[idx]) * (meas_prec / new_prec)
                     precision[idx] = new_prec

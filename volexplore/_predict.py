@@ -13,7 +13,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ._kernels import MEASURED, PINHOLE, SEEN_FREE, TSDF, UNKNOWN, _project, associate, box_footprint, tapered
+from ._kernels import (MEASURED, PINHOLE, SEEN_FREE, TSDF, UNKNOWN, _incidence_one, _project, associate, box_footprint,
+                       incidence_at, tapered)
 
 NO_RETURN = 0
 SURFACE = 1
@@ -203,36 +204,40 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def predict_depths(kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state,
-                   lo, hi, min_range, max_range, trunc_pos, trunc_neg, layer_z, block_lo, block_n, max_blocks):
-    """Predicted depth of every ray of every view (eq. 12-13, frontiers of Sec. V), and
-    the blocks that each view's truncation bands reach (other than blocks seen free
-    throughout, where nothing can be measured).
+                   lo, hi, min_range, max_range, trunc_pos, trunc_neg, incidence_floor, layer_z, block_lo, block_n,
+                   max_blocks):
+    """Predicted depth of every ray of every view (eq. 12-13, frontiers of Sec. V), its
+    incidence factor on the predicted surface, and the blocks that each view's truncation
+    bands reach (other than blocks seen free throughout, where nothing can be measured).
 
     ``rays`` (R, 3) are the planning sensor's homogeneous rays (z = 1), ``poses``
-    (P, 4, 4) world-from-sensor.  A ray with a return at depth ``d`` can update voxels
-    whose z-depth lies in ``[d - trunc_pos, d + trunc_neg]`` (the association band of
-    eq. 7); the blocks that this segment passes through, inside the exploration
-    bounds (block coordinates ``block_lo + [0, block_n)``), are listed per view as
-    linear indices into that box of blocks.
+    (P, 4, 4) world-from-sensor.  A ray with a return at depth ``d`` and incidence
+    factor ``c`` can update voxels whose z-depth lies in ``[d - trunc_pos, d + trunc_neg / c]``
+    (the association band of eq. 7, its negative side measured perpendicular to the
+    surface as the integration does); the blocks that this segment passes through,
+    inside the exploration bounds (block coordinates ``block_lo + [0, block_n)``), are
+    listed per view as linear indices into that box of blocks.
 
-    Returns ``depth (P, R)`` (NaN = no return), ``ret_kind (P, R)``, ``blocks (P, max_blocks)``
-    and ``num_blocks (P,)``."""
+    Returns ``depth (P, R)`` (NaN = no return), ``ret_kind (P, R)``, ``factors (P, R)``,
+    ``blocks (P, max_blocks)`` and ``num_blocks (P,)``."""
     n_views = poses.shape[0]
     n_rays = rays.shape[0]
     depth = np.full((n_views, n_rays), np.nan)
     ret_kind = np.zeros((n_views, n_rays), dtype=np.uint8)
+    factors = np.ones((n_views, n_rays), dtype=np.float32)
     blocks = np.empty((n_views, max_blocks), dtype=np.int64)
     num_blocks = np.zeros(n_views, dtype=np.int64)
     for v in prange(n_views):
-        num_blocks[v] = _depths_one(v, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state,
-                                    lo, hi, min_range, max_range, trunc_pos, trunc_neg, layer_z, block_lo, block_n,
-                                    depth, ret_kind, blocks)
-    return depth, ret_kind, blocks, num_blocks
+        num_blocks[v] = _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res, vs, mean,
+                                    precision, state, lo, hi, min_range, max_range, trunc_pos, trunc_neg,
+                                    incidence_floor, layer_z, block_lo, block_n, depth, ret_kind, factors, blocks)
+    return depth, ret_kind, factors, blocks, num_blocks
 
 
 @njit(cache=True, error_model="numpy")
-def _depths_one(v, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state, lo, hi, min_range,
-                max_range, trunc_pos, trunc_neg, layer_z, block_lo, block_n, depth, ret_kind, blocks):
+def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state, lo,
+                hi, min_range, max_range, trunc_pos, trunc_neg, incidence_floor, layer_z, block_lo, block_n, depth,
+                ret_kind, factors, blocks):
     """View ``v`` of :func:`predict_depths`; returns its number of blocks."""
     n_rays = rays.shape[0]
     R = poses[v, :3, :3]
@@ -253,9 +258,22 @@ def _depths_one(v, rays, poses, key_origin, table, block_free, res, vs, mean, pr
             continue
         depth[v, j] = d
         ret_kind[v, j] = k
+    # The incidence of each ray on the predicted surface, as the integration estimates it.
+    img_h, img_w = (int(params[5]), int(params[4])) if kind == PINHOLE else (1, n_rays)
+    img = depth[v].reshape(img_h, img_w)
+    for j in range(n_rays):
+        factors[v, j] = _incidence_one(kind, params, img, j // img_w, j % img_w, params[0] if kind == PINHOLE
+                                       else 1.0 / params[1], vs, incidence_floor)
+    for j in range(n_rays):
+        d = depth[v, j]
+        if d != d:
+            continue
+        dx = R[0, 0] * rays[j, 0] + R[0, 1] * rays[j, 1] + R[0, 2] * rays[j, 2]
+        dy = R[1, 0] * rays[j, 0] + R[1, 1] * rays[j, 1] + R[1, 2] * rays[j, 2]
+        dz = R[2, 0] * rays[j, 0] + R[2, 1] * rays[j, 1] + R[2, 2] * rays[j, 2]
         # The blocks of the band segment, sampled a voxel apart.
         t0 = max(d - trunc_pos, 0.0)
-        t1 = d + trunc_neg
+        t1 = d + trunc_neg / factors[v, j]
         step = vs / math.sqrt(dx * dx + dy * dy + dz * dz)
         n_samples = int(math.ceil((t1 - t0) / step)) + 1
         for s in range(n_samples):
@@ -281,7 +299,8 @@ def _depths_one(v, rays, poses, key_origin, table, block_free, res, vs, mean, pr
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def band_measurements(kind, params, poses, depth, img_h, img_w, blocks, num_blocks, out_offsets, block_lo, block_n,
+def band_measurements(kind, params, poses, depth, factors, img_h, img_w, blocks, num_blocks, out_offsets, block_lo,
+                      block_n,
                       key_origin, table, res, vs, mean, precision, state, lo, hi, trunc_pos, trunc_neg, taper_eps,
                       noise_coeff, depth_jump, prior_var_unknown, layer_z, keys_out, prior_out, meas_out):
     """The predicted measurements of every view (eq. 14): each voxel of the view's
@@ -298,7 +317,7 @@ def band_measurements(kind, params, poses, depth, img_h, img_w, blocks, num_bloc
     count = np.zeros(n_views, dtype=np.int64)
     gain = np.zeros(n_views, dtype=np.float64)
     for v in prange(n_views):
-        count[v], gain[v] = _band_one(v, kind, params, poses, depth, img_h, img_w, blocks, num_blocks, out_offsets,
+        count[v], gain[v] = _band_one(v, kind, params, poses, depth, factors, img_h, img_w, blocks, num_blocks, out_offsets,
                                       block_lo, block_n, key_origin, table, res, vs, mean, precision, state, lo, hi,
                                       trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump, prior_var_unknown,
                                       layer_z, keys_out, prior_out, meas_out)
@@ -306,7 +325,7 @@ def band_measurements(kind, params, poses, depth, img_h, img_w, blocks, num_bloc
 
 
 @njit(cache=True, error_model="numpy")
-def _band_one(v, kind, params, poses, depth, img_h, img_w, blocks, num_blocks, out_offsets, block_lo, block_n,
+def _band_one(v, kind, params, poses, depth, factors, img_h, img_w, blocks, num_blocks, out_offsets, block_lo, block_n,
               key_origin, table, res, vs, mean, precision, state, lo, hi, trunc_pos, trunc_neg, taper_eps,
               noise_coeff, depth_jump, prior_var_unknown, layer_z, keys_out, prior_out, meas_out):
     """View ``v`` of :func:`band_measurements`."""
@@ -317,6 +336,7 @@ def _band_one(v, kind, params, poses, depth, img_h, img_w, blocks, num_blocks, o
     for i in range(3):
         trans[i] = -(rot[i, 0] * ox + rot[i, 1] * oy + rot[i, 2] * oz)
     img = depth[v].reshape(img_h, img_w)
+    factor_img = factors[v].reshape(img_h, img_w)
     half_voxel = 0.5 * vs if layer_z != layer_z else np.inf  # the slice's voxels are in the row's plane
     n = out_offsets[v]
     for bi in range(num_blocks[v]):
@@ -337,7 +357,7 @@ def _band_one(v, kind, params, poses, depth, img_h, img_w, blocks, num_blocks, o
         if layer_z == layer_z:  # the 2D slice: the block's voxels of the map's one layer
             lz = int(round(layer_z / vs)) - bz * res
             z_first, z_last = max(z_first, lz), min(z_last, lz + 1)
-        n = _band_block(kind, params, R, ox, oy, oz, rot, trans, img, half_voxel, bx, by, bz, slot, res, vs, x_first, x_last,
+        n = _band_block(kind, params, R, ox, oy, oz, rot, trans, img, factor_img, half_voxel, bx, by, bz, slot, res, vs, x_first, x_last,
                         y_first, y_last, z_first, z_last, precision, state, trunc_pos, trunc_neg, taper_eps,
                         noise_coeff, depth_jump, prior_var_unknown, keys_out, prior_out, meas_out, n)
     # The view's own information, eq. (21) for one step, summed over its measurements.
@@ -359,7 +379,7 @@ def pack(starts, counts, keys, prior, meas, dest, out_keys, out_prior, out_meas)
 
 
 @njit(cache=True, error_model="numpy")
-def _band_block(kind, params, R, ox, oy, oz, rot, trans, img, half_voxel, bx, by, bz, slot, res, vs, x0, x1, y0, y1, z0, z1,
+def _band_block(kind, params, R, ox, oy, oz, rot, trans, img, factor_img, half_voxel, bx, by, bz, slot, res, vs, x0, x1, y0, y1, z0, z1,
                precision, state, trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump, prior_var_unknown,
                keys_out, prior_out, meas_out, n):
     """The voxels ``[x0, x1) x [y0, y1) x [z0, z1)`` (local indices) of block ``(bx, by, bz)``
@@ -367,12 +387,12 @@ def _band_block(kind, params, R, ox, oy, oz, rot, trans, img, half_voxel, bx, by
     over the block's image footprint decide most voxels from their z-depth alone."""
     if x0 >= x1 or y0 >= y1 or z0 >= z1:
         return n
-    dmin, dmax = _footprint_depths(kind, params, rot, trans, img, bx * res + x0, by * res + y0,
-                                   bz * res + z0, x1 - x0, y1 - y0, z1 - z0, vs)
+    dmin, dmax, cmin = _footprint_depths(kind, params, rot, trans, img, factor_img, bx * res + x0, by * res + y0,
+                                         bz * res + z0, x1 - x0, y1 - y0, z1 - z0, vs)
     if dmax == -np.inf:
         return n  # no ray around the block returned
     near_limit = max(dmin - trunc_pos, 1e-9)
-    far_limit = dmax + trunc_neg
+    far_limit = dmax + trunc_neg / cmin
     step_z = R[0, 2] * vs  # a voxel's z-depth grows by this along the x axis
     for lz in range(z0, z1):
         iz = bz * res + lz
@@ -411,11 +431,12 @@ def _band_block(kind, params, R, ox, oy, oz, rot, trans, img, half_voxel, bx, by
                 if status != MEASURED:
                     continue
                 hk = zhat - zc
-                if hk > trunc_pos or hk <= -trunc_neg:
+                dk = hk * incidence_at(kind, factor_img, u, vv)  # the integration's rule
+                if hk > trunc_pos or dk <= -trunc_neg:
                     continue
                 keys_out[n] = voxel_key(ix, iy, iz)
                 prior_out[n] = prior_var_unknown if st == UNKNOWN else 1.0 / np.float64(precision[idx])
-                meas_out[n] = 1.0 / tapered(zeta2, hk, trunc_neg, taper_eps)
+                meas_out[n] = 1.0 / tapered(zeta2, dk, trunc_neg, taper_eps)
                 n += 1
     return n
 
@@ -435,24 +456,26 @@ def _axis_range(b, res, vs, lo, hi):
 
 
 @njit(cache=True, error_model="numpy")
-def _footprint_depths(kind, params, rot, trans, img, ix0, iy0, iz0, nx, ny, nz, vs):
+def _footprint_depths(kind, params, rot, trans, img, factor_img, ix0, iy0, iz0, nx, ny, nz, vs):
     """Nearest and farthest valid depth of ``img`` over the image footprint of the box
     of voxels ``[ix0, ix0 + nx) x [iy0, iy0 + ny) x [iz0, iz0 + nz)`` (padded by half a
-    voxel), for a view with world-to-sensor ``rot``/``trans``; ``(inf, -inf)`` when no
-    ray around it returned.  Every pixel that the association of one of its voxels can
+    voxel), for a view with world-to-sensor ``rot``/``trans``, and the smallest incidence
+    factor (``factor_img``) there; ``(inf, -inf, 1)`` when no ray around it returned.  Every pixel that the association of one of its voxels can
     weigh lies in the footprint."""
     h, w = img.shape
     c0, c1, r0, r1 = box_footprint(kind, params, rot, trans, (ix0 - 0.5) * vs, (iy0 - 0.5) * vs, (iz0 - 0.5) * vs,
                                    nx * vs, ny * vs, nz * vs, w, h)[:4]
     dmin = np.inf
     dmax = -np.inf
+    cmin = 1.0
     for r in range(r0, r1 + 1):
         for c in range(c0, c1 + 1):
             d = img[r, c]
             if d == d:
                 dmin = min(dmin, d)
                 dmax = max(dmax, d)
-    return dmin, dmax
+                cmin = min(cmin, np.float64(factor_img[r, c]))
+    return dmin, dmax, cmin
 
 
 @njit(cache=True, error_model="numpy")
@@ -623,78 +646,79 @@ def _push_children(node, first_child, next_sibling, stack_node, stack_phase, sp)
 def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, body, strict):
     """Collision check of robot positions against the map (Sec. VI).
 
-    A position is admissible when (1) its own voxel is known free with clearance:
-    seen free (farther than ``trunc_pos`` = radius + safety margin from every surface
-    seen through it) or a TSDF voxel with mean >= ``radius``, and (2) no voxel within
-    ``radius`` is known to be behind a surface (TSDF mean <= 0).  Unknown space is
-    not free: a position in an unseen voxel is never admissible.  Voxels inside the
-    robot's own body (the ball of ``radius`` around ``body``) are skipped in (2):
-    the robot stands there, and so is (1) for positions inside the body.  Positions
-    outside the bounds are not admissible.
+    A position ``p`` inside the bounds is admissible when every voxel of the robot's
+    ball (centre within ``radius`` of ``p``) is known, and the map leaves the robot its
+    radius: for each voxel ``v`` at distance ``e`` from ``p`` that holds a TSDF mean
+    ``mu_v`` (the normal-corrected signed distance to the surface), ``mu_v + e >= radius``.
+    A voxel seen free (beyond ``trunc_pos`` = radius + safety margin in front of every
+    surface seen through it) passes; an unknown voxel, or a voxel with no block, fails:
+    unknown space is never admissible.  Why ``mu_v + e``: if the nearest surface is
+    ``D >= radius`` from ``p``, every voxel has ``mu_v >= D - e >= radius - e`` (triangle
+    inequality), so all pass; if ``D < radius``, a voxel on the segment from ``p`` to the
+    nearest surface point has ``mu_v + e <= D`` and fails.  So for an exact signed
+    distance the rule is the clearance test itself, up to the sampling by voxel centres,
+    and it does not depend on where the surface lies between centres.  Voxels just
+    outside the ball (up to half a voxel diagonal beyond the radius) are tested the same
+    way when they are known: a surface can lie between a voxel centre inside the ball and
+    one outside it.  Voxels inside the robot's current ball (radius around ``body``)
+    are exempt: it stands there.
 
-    With ``strict``, the check keeps the radius itself from the mapped surface at any
-    position, not just at voxel centres: (1) asks for mean >= ``radius`` plus the
-    position's offset from its voxel centre (a distance field changes by at most that),
-    and (2) looks half a voxel diagonal beyond the radius (a surface can pass between a
-    voxel centre inside the ball and one outside it)."""
+    With ``strict``, the margin also covers the sampling of the ball by voxel centres:
+    ``mu_v + e >= radius + 2 s^2 / radius`` with ``s`` half a voxel diagonal (in the
+    layer's plane in 2D), the second-order excess of ``mu_v + e`` over the true distance
+    for a voxel centre up to ``s`` off the segment towards a point-like obstacle."""
     n = points.shape[0]
     out = np.zeros(n, dtype=np.bool_)
-    reach = radius + 0.5 * math.sqrt(3.0) * vs if strict else radius
+    planar = layer_z == layer_z
+    s = (0.5 * math.sqrt(2.0) if planar else 0.5 * math.sqrt(3.0)) * vs
+    reach = radius + s
+    need = radius + (2.0 * s * s / radius if strict else 0.0)
     r = int(math.ceil(reach / vs))
     for q in prange(n):
         out[q] = _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r,
-                                reach * reach, body, strict)
+                                reach, need, body)
     return out
 
 
 @njit(cache=True, error_model="numpy")
-def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, reach2, body,
-                   strict):
+def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, reach, need,
+                   body):
     px, py, pz = points[q, 0], points[q, 1], points[q, 2]
-    if layer_z == layer_z:
+    planar = layer_z == layer_z
+    if planar:
         pz = layer_z
     if not _in_bounds(lo, hi, px, py, pz):
         return False
     cx = int(round(px / vs))
     cy = int(round(py / vs))
     cz = int(round(pz / vs))
-    ebx = px - body[0]
-    eby = py - body[1]
-    ebz = 0.0 if layer_z == layer_z else pz - body[2]
     r2 = radius * radius
-    in_body = ebx * ebx + eby * eby + ebz * ebz <= r2
-    centre = lookup(key_origin, table, res, cx, cy, cz)
-    if not in_body:
-        if centre < 0:
-            return False
-        offset = math.sqrt((px - cx * vs) ** 2 + (py - cy * vs) ** 2 + (pz - cz * vs) ** 2) if strict else 0.0
-        if not (state[centre] == SEEN_FREE or (state[centre] == TSDF and mean[centre] - offset >= radius)):
-            return False
-    ok = True
-    rz = 0 if layer_z == layer_z else r
+    reach2 = reach * reach
+    rz = 0 if planar else r
     for dz in range(-rz, rz + 1):
-        if not ok:
-            break
         for dy in range(-r, r + 1):
-            if not ok:
-                break
             for dx in range(-r, r + 1):
                 ix, iy, iz = cx + dx, cy + dy, cz + dz
                 ex = ix * vs - px
                 ey = iy * vs - py
                 ez = iz * vs - pz
-                if ex * ex + ey * ey + ez * ez > reach2:
+                e2 = ex * ex + ey * ey + ez * ez
+                if e2 > reach2:
                     continue
                 bx = ix * vs - body[0]
                 by = iy * vs - body[1]
-                bz = 0.0 if layer_z == layer_z else iz * vs - body[2]
-                if bx * bx + by * by + bz * bz <= reach2:
+                bz = 0.0 if planar else iz * vs - body[2]
+                if bx * bx + by * by + bz * bz <= r2:
                     continue  # the robot is standing there
                 idx = lookup(key_origin, table, res, ix, iy, iz)
-                if idx >= 0 and state[idx] == TSDF and mean[idx] <= 0.0:
-                    ok = False
-                    break
-    return ok
+                st = UNKNOWN if idx < 0 else state[idx]
+                if st == UNKNOWN:
+                    if e2 <= r2:
+                        return False  # unknown space inside the ball
+                    continue
+                if st == TSDF and mean[idx] + math.sqrt(e2) < need:
+                    return False
+    return True
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

@@ -15,12 +15,11 @@ from .errors import VolexploreError
 
 def cmd_map(args: argparse.Namespace) -> int:
     """Map a scene along a scripted trajectory and report reconstruction accuracy."""
-    import open3d as o3d
-
     from .config import Config, build_tsdf, load_config
     from .mapping import map_views, scripted_views
-    from .runner import check_writable, write_json
+    from .runner import check_writable, write_mesh, write_outputs
     from .scene import Scene
+    from .tsdf import map_file_path
 
     config = load_config(args.config) if args.config else Config()
     if args.seed is not None:
@@ -32,28 +31,34 @@ def cmd_map(args: argparse.Namespace) -> int:
     if not hasattr(camera, "fx"):
         raise VolexploreError("volexplore map needs sensor.kind = 'camera'")
     tsdf = build_tsdf(config)
-    poses = scripted_views(scene, args.views, clearance=config.robot.radius + config.robot.safety_margin)
+    poses = scripted_views(scene, args.views, clearance=config.robot.radius + config.robot.safety_margin,
+                           seed=config.seed)
     t0 = time.perf_counter()
     result = map_views(scene, camera, poses, tsdf, np.random.default_rng(config.seed))
     summary = {"scene": args.scene, "seed": config.seed, **result.summary(),
                "wall_time_s": time.perf_counter() - t0}
-    g, n = result.quality, result.native_quality
-    print(f"mapped {len(poses)} views of {args.scene} at {tsdf.voxel_size * 100:.0f} cm voxels")
-    print(f"  Gaussian TSDF:  accuracy {g.accuracy_m * 1000:.2f} mm ({g.accuracy_m / tsdf.voxel_size:.3f} voxel), "
-          f"completeness {g.completeness * 100:.1f}% within {g.threshold_m * 100:.0f} cm")
-    print(f"  Open3D native:  accuracy {n.accuracy_m * 1000:.2f} mm ({n.accuracy_m / tsdf.voxel_size:.3f} voxel), "
-          f"completeness {n.completeness * 100:.1f}% within {n.threshold_m * 100:.0f} cm")
+    print(f"mapped {len(poses)} views of {args.scene} at {tsdf.voxel_size * 100:.0f} cm voxels "
+          f"(trunc {tsdf.trunc_pos:g} m / {tsdf.trunc_neg:g} m)")
+    rows = [("Gaussian TSDF", result.quality)] + [
+        (f"Open3D native, weight >= {w:g}", q) for w, q in result.native_quality.items()]
+    thresholds = list(result.quality.completeness_at)
+    print(f"  {'map':<30} {'accuracy':>9}  completeness within " + "  ".join(f"{t * 100:g} cm" for t in thresholds))
+    for name, q in rows:
+        cells = "  ".join(f"{q.completeness_at[t] * 100:5.1f}%".rjust(len(f"{t * 100:g} cm")) for t in thresholds)
+        print(f"  {name:<30} {q.accuracy_m * 1000:6.2f} mm  {' ' * len('completeness within ')}{cells}")
     print(f"  map: {tsdf.num_tsdf_cells} TSDF cells, {tsdf.num_seen_cells} seen cells, {tsdf.num_blocks} blocks")
+    outputs = []
     if args.save_mesh:
-        if not o3d.io.write_triangle_mesh(str(args.save_mesh), result.mesh):
-            raise VolexploreError(f"cannot write mesh file {args.save_mesh}")
-        print(f"  mesh written to {args.save_mesh}")
+        summary["mesh_file"] = str(args.save_mesh)
+        outputs.append(("mesh file", args.save_mesh, lambda: write_mesh(args.save_mesh, result.mesh)))
     if args.save_map:
-        print(f"  map written to {tsdf.save(args.save_map)}")
-    if args.summary:
-        write_json(args.summary, summary)
-        print(f"  summary written to {args.summary}")
-    return 0
+        summary["map_file"] = str(map_file_path(args.save_map))
+        outputs.append(("map file", args.save_map, lambda: tsdf.save(args.save_map)))
+    errors = write_outputs(summary, args.summary, outputs)
+    for what, path in (("summary", args.summary), ("mesh", args.save_mesh), ("map", summary.get("map_file"))):
+        if path and str(path) not in errors:
+            print(f"  {what} written to {path}")
+    return 1 if errors else 0
 
 
 def _parse_start(text: str | None) -> list[float] | None:
@@ -104,7 +109,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
           f"{summary['path_length_m']:.1f} m, coverage {summary['coverage'] * 100:.1f}%, "
           f"median plan {1000 * float(np.median(summary['plan_time_s'] or [0])):.1f} ms; "
           f"stopped: {summary['stop_reason']}")
-    return 0
+    return 1 if summary.get("output_errors") else 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:

@@ -89,6 +89,9 @@ class MapConfig:
     trunc_pos: float | None = None  #: default: robot.radius + robot.safety_margin (Sec. VI)
     trunc_neg: float | None = None  #: default: two voxels (Sec. VI)
     taper_eps: float | None = None  #: epsilon of the variance multiplier (Sec. III-C); default one voxel
+    #: smallest incidence factor of the normal-corrected distance (GaussianTSDF's
+    #: ``incidence_floor``): the negative band reaches at most trunc_neg / incidence_floor along a ray
+    incidence_floor: float = 0.25
     block_resolution: int = 8
 
     def __post_init__(self) -> None:
@@ -137,6 +140,10 @@ class ExploreConfig:
     bounds_min: list[float] | None = None  #: exploration bounds (lower corner); default: the scene's box
     bounds_max: list[float] | None = None  #: exploration bounds (upper corner)
     map_log_every: int = 25  #: log the map images / mesh and the search tree every this many steps
+    #: at the start, turn in place (and in 3D tilt up and down) while no motion that moves the
+    #: robot is admissible: the collision check never trusts unknown space, and a forward-looking
+    #: sensor has not seen the space beside and above its own body (see Explorer.look_around)
+    look_around: bool = True
 
     def __post_init__(self) -> None:
         for name in ("max_steps", "patience", "map_log_every"):
@@ -297,6 +304,7 @@ def build_tsdf(config: Config, slice_height: float | None = None):
     trunc_pos = r.radius + r.safety_margin if m.trunc_pos is None else m.trunc_pos
     try:
         return GaussianTSDF(m.voxel_size, trunc_pos=trunc_pos, trunc_neg=m.trunc_neg, taper_eps=m.taper_eps,
-                            block_resolution=m.block_resolution, slice_height=slice_height)
+                            incidence_floor=m.incidence_floor, block_resolution=m.block_resolution,
+                            slice_height=slice_height)
     except ValueError as exc:
         raise ConfigError(f"map: {exc}") from exc

@@ -6,13 +6,17 @@ planning pipeline reads it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import open3d as o3d
 
 from .scene import Scene
 from .sensors import PinholeCamera, RowSensor, Sensor
+
+
+#: Distances (m) at which completeness is reported besides the main threshold.
+COMPLETENESS_THRESHOLDS: tuple[float, ...] = (0.01, 0.025, 0.05, 0.10)
 
 
 @dataclass(frozen=True)
@@ -23,10 +27,13 @@ class SurfaceQuality:
     completeness: float  # fraction of the observed ground truth within `threshold_m`
     threshold_m: float
     num_observed: int  # ground-truth samples that the views saw
+    #: completeness at each of :data:`COMPLETENESS_THRESHOLDS` (threshold in m -> fraction)
+    completeness_at: dict[float, float] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         return {"accuracy_m": self.accuracy_m, "completeness": self.completeness,
-                "threshold_m": self.threshold_m, "num_observed": self.num_observed}
+                "threshold_m": self.threshold_m, "num_observed": self.num_observed,
+                "completeness_at": {f"{t:g}": c for t, c in self.completeness_at.items()}}
 
 
 def mesh_samples(mesh: o3d.geometry.TriangleMesh, n: int, seed: int = 0) -> np.ndarray:
@@ -95,14 +102,18 @@ def observed_surface(scene: Scene, sensor: Sensor, poses: np.ndarray, *, num_sam
 def surface_quality(reconstruction: o3d.geometry.TriangleMesh, scene: Scene, observed: np.ndarray,
                     threshold: float, *, num_samples: int = 100_000, seed: int = 0) -> SurfaceQuality:
     """Accuracy (mean distance from the reconstruction to the ground truth) and completeness
-    (fraction of the ``observed`` ground truth within ``threshold`` of the reconstruction)."""
+    (fraction of the ``observed`` ground truth within ``threshold`` of the reconstruction,
+    and within each of :data:`COMPLETENESS_THRESHOLDS`)."""
     recon = mesh_samples(reconstruction, num_samples, seed)
     accuracy = float(np.mean(scene.distance(recon))) if len(recon) else float("nan")
     if len(observed):
-        complete = float(np.mean(distance_to_mesh(reconstruction, observed) <= threshold))
+        gap = distance_to_mesh(reconstruction, observed)
+        complete = float(np.mean(gap <= threshold))
+        at = {t: float(np.mean(gap <= t)) for t in COMPLETENESS_THRESHOLDS}
     else:
         complete = float("nan")
-    return SurfaceQuality(accuracy, complete, threshold, int(len(observed)))
+        at = {t: float("nan") for t in COMPLETENESS_THRESHOLDS}
+    return SurfaceQuality(accuracy, complete, threshold, int(len(observed)), at)
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,7 @@ class StepRecord:
     coverage: float
     clearance_m: float  #: evaluation only: ground-truth clearance of the robot along the last motion
     frontier_step: bool = False  #: the step headed for a frontier goal (the tree found too little)
+    planned: bool = True  #: False for the start's look-around turns (no plan)
 
 
 @dataclass
@@ -63,9 +64,10 @@ class ExplorationResult:
             "coverage_per_step": [s.coverage for s in self.steps],
             "tsdf_cells": last.tsdf_cells if last else 0,
             "seen_cells": last.seen_cells if last else 0,
-            "plan_time_s": [s.plan_time_s for s in self.steps[1:]],
-            "best_value": [s.best_value for s in self.steps[1:]],
-            "tree_nodes": [s.tree_nodes for s in self.steps[1:]],
+            "plan_time_s": [s.plan_time_s for s in self.steps[1:] if s.planned],
+            "best_value": [s.best_value for s in self.steps[1:] if s.planned],
+            "tree_nodes": [s.tree_nodes for s in self.steps[1:] if s.planned],
+            "look_around_steps": sum(not s.planned for s in self.steps[1:]),
             "stop_reason": self.stop_reason,
             "seed": seed,
             "trajectory": [s.T_world_sensor.reshape(-1).tolist() for s in self.steps],
@@ -160,6 +162,36 @@ class Explorer:
             raise VolexploreError(f"start position {p.round(3).tolist()} is in collision: {clearance:.3f} m from "
                                   f"the nearest surface, robot radius {self.config.robot.radius} m")
 
+    def look_around(self) -> list:
+        """The start's look-around, in the order it is executed: a full turn in place in 2D;
+        in 3D a full turn at each of three tilts: two tilts up (about 40 degrees with the
+        default pitch rate), level, two tilts down, and back.  With a 45 degree vertical field
+        of view that shows every direction from -62 to +62 degrees of elevation, which covers
+        the voxels next to the robot's ball that its first motions sweep.  The explorer stops
+        it as soon as a motion that moves the robot is admissible."""
+        by_name = {p.name: p for p in self.planner.primitives}
+        turn = [p for p in self.planner.primitives if p.length == 0.0 and p.omega[2] > 0.0]
+        if not turn:
+            return []
+        yaw = turn[0]
+        full_turn = [yaw] * int(math.ceil(2.0 * math.pi / (yaw.omega[2] * yaw.duration)))
+        if self.two_d or "pitch_up" not in by_name:
+            return full_turn
+        up, down = by_name["pitch_up"], by_name["pitch_down"]
+        return [up, up] + full_turn + [down, down] + full_turn + [down, down] + full_turn + [up, up]
+
+    def _can_move(self) -> bool:
+        """Whether some primitive that moves the robot is admissible from the current pose."""
+        n = self.config.planner.collision_samples
+        body = self.T_world_body[:3, 3]
+        self.predictor.refresh()
+        for primitive in self.planner.primitives:
+            if primitive.length > 0.0:
+                along = primitive.poses(self.T_world_body, n)[:, :3, 3]
+                if self.predictor.known_free(along, self.config.robot.radius, body=body).all():
+                    return True
+        return False
+
     def _stalled(self, result: ExplorationResult) -> bool:
         """The map's seen cells grew by less than ``frontier.stall_gain`` (a fraction) over
         the last ``frontier.stall_steps`` steps: the tree keeps choosing views that do not
@@ -212,23 +244,31 @@ class Explorer:
         if callback:
             callback(rec, None, depth)
         uninformative = 0
+        looking = self.look_around() if cfg.look_around else []
         try:
             for step in range(1, cfg.max_steps + 1):
-                plan = self.planner.plan(self.T_world_body)
-                if plan.first_step is None:
-                    result.stop_reason = "no admissible motion primitive from the current pose"
-                    break
-                primitive = plan.first_step
-                towards_frontier = False
-                if self.navigator is not None and (plan.best_value <= self.config.planner.info_min
-                                                   or self._stalled(result)):
+                if looking and not self._can_move():
+                    # Look around before the first motion (no plan: the step is a fixed turn).
+                    plan, primitive, towards_frontier = None, looking.pop(0), False
+                    uninformative = 0
+                else:
+                    looking = []
+                    plan = self.planner.plan(self.T_world_body)
+                    if plan.first_step is None:
+                        result.stop_reason = "no admissible motion primitive from the current pose"
+                        break
+                    primitive = plan.first_step
+                    towards_frontier = False
+                if plan is not None and self.navigator is not None and (
+                        plan.best_value <= self.config.planner.info_min or self._stalled(result)):
                     # Nothing worth seeing within the tree's reach (or what it promises does
                     # not materialise): head for the nearest frontier.
                     step_to_goal = self.navigator.first_step(plan, self.tsdf.frontiers(*self.bounds))
                     if step_to_goal is not None:
                         primitive, towards_frontier = step_to_goal, True
-                informative = plan.best_value >= cfg.stop_info or towards_frontier
-                uninformative = 0 if informative else uninformative + 1
+                if plan is not None:
+                    informative = plan.best_value >= cfg.stop_info or towards_frontier
+                    uninformative = 0 if informative else uninformative + 1
                 along = primitive.poses(self.T_world_body, self.config.planner.collision_samples)
                 self.T_world_body = along[-1]
                 self.sim_time += primitive.duration
@@ -239,6 +279,7 @@ class Explorer:
                 depth = self.sense()
                 rec = self.record(step, plan, along)
                 rec.frontier_step = towards_frontier
+                rec.planned = plan is not None
                 result.steps.append(rec)
                 if callback:
                     callback(rec, plan, depth)

@@ -34,14 +34,21 @@ def look_pose(x: float, y: float, z: float, yaw: float, pitch: float = 0.0) -> n
 
 
 def scripted_views(scene: Scene, num_views: int = 24, *, clearance: float = 0.5, spacing: float = 1.0,
-                   height: float | None = None, pitch_deg: float = 10.0) -> np.ndarray:
+                   heights: tuple[float, float] = (1.0, 1.3), pitches: tuple[float, float] = (-0.3, 0.2),
+                   seed: int = 0) -> np.ndarray:
     """Camera poses (num_views, 4, 4): panoramas at up to three free spots around the
-    scene's start position, turning 360 degrees at each with alternating tilt.
+    scene's start position, turning 360 degrees at each, at heights drawn from
+    ``heights`` above the floor under the start and with pitches drawn from ``pitches``
+    (radians, positive looks down), seeded.
 
-    Uses ground truth (free space with ``clearance``) to place the spots: this is
-    a scripted trajectory for mapping demos, not exploration."""
+    Uses ground truth (free space with ``clearance``, the floor's height by a ray cast
+    straight down) to place the spots: this is a scripted trajectory for mapping demos,
+    not exploration."""
+    rng = np.random.default_rng(seed)
     start = scene.free_start(clearance)[:3, 3]
-    z = start[2] if height is None else height
+    down = o3d.core.Tensor(np.array([[*start, 0.0, 0.0, -1.0]], dtype=np.float32))
+    t_floor = float(scene.raycasting_scene.cast_rays(down)["t_hit"].numpy()[0])
+    floor = start[2] - t_floor if math.isfinite(t_floor) else float(scene.bounds[0][2])
     spots = [start]
     for dx, dy in ((spacing, 0.0), (-spacing, 0.0), (0.0, spacing), (0.0, -spacing)):
         p = start + np.array([dx, dy, 0.0])
@@ -52,8 +59,8 @@ def scripted_views(scene: Scene, num_views: int = 24, *, clearance: float = 0.5,
     for s, p in enumerate(spots):
         for k in range(per_spot):
             yaw = 2.0 * math.pi * k / per_spot + s * 0.3
-            pitch = math.radians(pitch_deg) * (1.0 if k % 2 == 0 else -0.5)
-            poses.append(look_pose(p[0], p[1], z, yaw, pitch))
+            z = floor + rng.uniform(*heights)
+            poses.append(look_pose(p[0], p[1], z, yaw, rng.uniform(*pitches)))
     return np.stack(poses[:num_views])
 
 
@@ -79,13 +86,24 @@ class Open3DNativeTSDF:
         K[1, 2] += 0.5
         intrinsic = o3c.Tensor(K, o3c.float64)
         extrinsic = o3c.Tensor(np.linalg.inv(T_world_sensor), o3c.float64)
-        blocks = self.grid.compute_unique_block_coordinates(
-            depth_t, intrinsic, extrinsic, 1.0, camera.max_range, self.trunc_multiplier)
+        try:
+            blocks = self.grid.compute_unique_block_coordinates(
+                depth_t, intrinsic, extrinsic, 1.0, camera.max_range, self.trunc_multiplier)
+        except RuntimeError as exc:
+            if "No block is touched" in str(exc):
+                return  # Open3D refuses a frame whose few returns touch no block
+            raise
         self.grid.integrate(blocks, depth_t, intrinsic, extrinsic, 1.0, camera.max_range,
                             self.trunc_multiplier)
 
-    def extract_mesh(self) -> o3d.geometry.TriangleMesh:
-        return self.grid.extract_triangle_mesh(weight_threshold=1.0).to_legacy()
+    def extract_mesh(self, weight_threshold: float = 0.5) -> o3d.geometry.TriangleMesh:
+        """Marching cubes over voxels of at least ``weight_threshold`` observations (each
+        observation adds 1: 0.5 = observed at least once, Open3D's examples use 1 to 3)."""
+        return self.grid.extract_triangle_mesh(weight_threshold=weight_threshold).to_legacy()
+
+
+#: Open3D native weight thresholds compared by :func:`map_views`: observed at least once, and twice.
+NATIVE_WEIGHT_THRESHOLDS: tuple[float, ...] = (0.5, 1.0)
 
 
 @dataclass
@@ -93,7 +111,7 @@ class MappingResult:
     tsdf: GaussianTSDF
     mesh: o3d.geometry.TriangleMesh
     quality: SurfaceQuality
-    native_quality: SurfaceQuality
+    native_quality: dict[float, SurfaceQuality]  #: Open3D native, per weight threshold
     poses: np.ndarray
 
     def summary(self) -> dict:
@@ -101,7 +119,7 @@ class MappingResult:
             "views": int(len(self.poses)),
             "voxel_size_m": self.tsdf.voxel_size,
             "gaussian_tsdf": self.quality.as_dict(),
-            "open3d_native": self.native_quality.as_dict(),
+            "open3d_native": {f"weight_threshold_{w:g}": q.as_dict() for w, q in self.native_quality.items()},
             "tsdf_cells": self.tsdf.num_tsdf_cells,
             "seen_cells": self.tsdf.num_seen_cells,
             "entropy": self.tsdf.entropy(),
@@ -123,5 +141,6 @@ def map_views(scene: Scene, camera: PinholeCamera, poses: np.ndarray, tsdf: Gaus
     mesh = tsdf.extract_mesh()
     threshold = 2.0 * tsdf.voxel_size
     quality = surface_quality(mesh, scene, observed, threshold)
-    native_quality = surface_quality(native.extract_mesh(), scene, observed, threshold)
+    native_quality = {w: surface_quality(native.extract_mesh(w), scene, observed, threshold)
+                      for w in NATIVE_WEIGHT_THRESHOLDS}
     return MappingResult(tsdf, mesh, quality, native_quality, poses)

@@ -77,7 +77,7 @@ class MeasurementPredictor:
         self.block_lo = np.floor(np.floor(self.lo / vs) / res).astype(np.int64)
         self.block_n = np.floor(np.ceil(self.hi / vs) / res).astype(np.int64) - self.block_lo + 1
         # Blocks per view are bounded by the band samples (one per voxel along each ray).
-        band = tsdf.trunc_pos + tsdf.trunc_neg
+        band = tsdf.trunc_pos + tsdf.trunc_neg / tsdf.incidence_floor
         samples = int(math.ceil(band * np.linalg.norm(self.rays, axis=1).max() / vs)) + 2
         self.max_blocks = int(min(np.prod(self.block_n), len(self.rays) * samples))
         self.voxels_per_block = res ** 2 if tsdf.slice_height is not None else res ** 3
@@ -97,10 +97,11 @@ class MeasurementPredictor:
         poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 4, 4)
         view, t = self._view, self.tsdf
         layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
-        depth, kind, blocks, num_blocks = P.predict_depths(
+        depth, kind, factors, blocks, num_blocks = P.predict_depths(
             self.kind, self.params, self.rays, poses, view.key_origin, view.table, view.block_free,
             view.block_resolution, view.voxel_size, view.mean, view.precision, view.state, self.lo, self.hi,
-            self.sensor.min_range, self.sensor.max_range, t.trunc_pos, t.trunc_neg, layer_z, self.block_lo,
+            self.sensor.min_range, self.sensor.max_range, t.trunc_pos, t.trunc_neg, t.incidence_floor, layer_z,
+            self.block_lo,
             self.block_n, self.max_blocks)
         # Each view may write at most every voxel of its blocks: the result is allocated for
         # that bound (its pages are only touched where measurements land).
@@ -116,7 +117,7 @@ class MeasurementPredictor:
             if len(self._work[0]) < local[-1]:  # a workspace reused across calls (no page faults)
                 self._work = tuple(np.empty(int(local[-1] * 1.25), dtype=d) for d in (np.int64, np.float64, np.float64))
             counts, gain[a:b] = P.band_measurements(
-                self.kind, self.params, poses[a:b], depth[a:b], img_h, img_w, blocks[a:b], num_blocks[a:b], local,
+                self.kind, self.params, poses[a:b], depth[a:b], factors[a:b], img_h, img_w, blocks[a:b], num_blocks[a:b], local,
                 self.block_lo, self.block_n, view.key_origin, view.table, view.block_resolution, view.voxel_size,
                 view.mean, view.precision, view.state, self.lo, self.hi, t.trunc_pos, t.trunc_neg, t.taper_eps,
                 float(self.sensor.noise_coeff), t.depth_jump, self.sigma0 ** 2, layer_z, *self._work)

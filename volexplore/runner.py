@@ -28,7 +28,7 @@ from .planner import Plan
 from .recorder import Recorder
 from .scene import Scene
 from .sensors import PinholeCamera
-from .tsdf import VoxelState
+from .tsdf import VoxelState, map_file_path
 
 
 def check_writable(path: Path | None, what: str) -> None:
@@ -134,11 +134,7 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
     finally:
         bar.close()
         if recorder:
-            if result is not None and result.steps:
-                _log_map(recorder, explorer, result.steps[-1].step)
-                recorder.log_text(f"stopped: {result.stop_reason}")
-            recorder.close()
-            print(f"recording written to {record}", file=sys.stderr)
+            _close_recording(recorder, explorer, result, record)
     out = {"scene": scene_label, "mode": run_info["mode"], **result.summary(config.seed),
            "observable": int(observable.num_observable), "wall_time_s": time.perf_counter() - t0,
            "map_blocks": explorer.tsdf.num_blocks, "map_bytes": explorer.tsdf.memory_bytes,
@@ -146,16 +142,59 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
     if quality:  # 3D: the final reconstruction quality, and its history
         out.update(accuracy_m=quality[-1]["accuracy_m"], completeness=quality[-1]["completeness"],
                    quality=quality)
+    outputs = []
     if save_map:
-        out["map_file"] = str(explorer.tsdf.save(save_map))
+        out["map_file"] = str(map_file_path(save_map))
+        outputs.append(("map file", save_map, lambda: explorer.tsdf.save(save_map)))
     if save_mesh:
-        mesh = explorer.tsdf.extract_mesh()
-        if not o3d.io.write_triangle_mesh(str(save_mesh), mesh):
-            raise VolexploreError(f"cannot write mesh file {save_mesh}")
         out["mesh_file"] = str(save_mesh)
-    if summary:
-        write_json(summary, out)
+        outputs.append(("mesh file", save_mesh, lambda: write_mesh(save_mesh, explorer.tsdf.extract_mesh())))
+    write_outputs(out, summary, outputs)
     return out
+
+
+def write_mesh(path: Path, mesh: o3d.geometry.TriangleMesh) -> None:
+    if not o3d.io.write_triangle_mesh(str(path), mesh):
+        raise VolexploreError(f"cannot write mesh file {path}")
+
+
+def write_outputs(summary_data: dict, summary: Path | None, outputs: list[tuple[str, Path, object]]) -> dict:
+    """Write the summary first, then each of ``outputs`` ``(what, path, write)`` on its own:
+    a failure of one is reported (on stderr, and in the summary's ``output_errors``) and
+    does not stop the others.  Returns the errors (output path -> message)."""
+    errors = {}
+    if summary:
+        try:
+            write_json(summary, summary_data)
+        except VolexploreError as exc:
+            errors[str(summary)] = str(exc)
+            print(f"volexplore: error: {exc}", file=sys.stderr)
+            summary = None
+    for what, path, write in outputs:
+        try:
+            write()
+        except Exception as exc:  # noqa: BLE001 - any failure of one output must not lose the others
+            errors[str(path)] = f"{what} {path} not written: {exc}"
+            print(f"volexplore: error: {errors[str(path)]}", file=sys.stderr)
+    if errors:
+        summary_data["output_errors"] = errors
+        if summary:
+            write_json(summary, summary_data)
+    return errors
+
+
+def _close_recording(recorder: Recorder, explorer: Explorer, result, path: Path) -> None:
+    """Log the final map and the stop reason, then close the recording; a failure of the
+    final logging is reported and the recording still closed (it holds every step)."""
+    try:
+        if result is not None and result.steps:
+            _log_map(recorder, explorer, result.steps[-1].step)
+            recorder.log_text(f"stopped: {result.stop_reason}")
+    except Exception as exc:  # noqa: BLE001 - the steps already recorded must not be lost
+        print(f"volexplore: error: the final map was not recorded: {exc}", file=sys.stderr)
+    finally:
+        recorder.close()
+        print(f"recording written to {path}", file=sys.stderr)
 
 
 @contextlib.contextmanager

@@ -54,12 +54,13 @@ __all__ = [
     "extrude_occupancy",
     "random_circles_map",
     "hallway_map",
+    "furnished_room",
 ]
 
 #: Folder holding the builtin scene data (``/work/main/scenes`` next to the package).
 SCENES_DIR: Path = Path(__file__).resolve().parent.parent / "scenes"
 #: Names accepted by :meth:`Scene.load` besides file paths.
-BUILTIN_SCENES: tuple[str, ...] = ("intel", "office", "circles", "hallway")
+BUILTIN_SCENES: tuple[str, ...] = ("intel", "office", "circles", "hallway", "furnished")
 #: Mesh file extensions read with ``open3d.io.read_triangle_mesh``.
 MESH_EXTENSIONS: tuple[str, ...] = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")
 #: ROS map metadata extensions.
@@ -647,6 +648,57 @@ def hallway_map(seed: int = 0, resolution: float = GENERATED_RESOLUTION) -> Occu
 # --------------------------------------------------------------------------- meshes
 
 
+def _box_mesh(lo, hi) -> o3d.geometry.TriangleMesh:
+    """The closed axis-aligned box ``lo..hi`` as a triangle mesh."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    box = o3d.geometry.TriangleMesh.create_box(*(hi - lo))
+    box.translate(lo)
+    return box
+
+
+def furnished_room(seed: int = 0, *, floor_z: float | None = None, ceiling: bool = False) -> o3d.geometry.TriangleMesh:
+    """A generated furnished 3D room whose horizontal surfaces lie off the voxel-centre
+    planes (for testing the map on geometry it was not tuned on).
+
+    Two rooms of 7 x 5 m in all, 2.4 m walls, split by a partition with a narrow door
+    (0.7 m); a table (top 0.03 m thick at ``floor_z + 0.545``: 0.735 m for the default
+    floor), a bench, a thin pole (3 cm) and a thin wall shelf (2 cm board), placed by
+    ``seed``.  The floor's top is at ``floor_z`` (default 0.19 m for seed 0, else drawn
+    from 0.06-0.44 m); no ceiling unless ``ceiling``."""
+    seed = _check_seed(seed)
+    rng = np.random.default_rng(seed)
+    if floor_z is None:
+        floor_z = 0.19 if seed == 0 else round(float(rng.uniform(0.06, 0.44)), 3)
+    z0 = float(floor_z)
+    if not math.isfinite(z0):
+        raise InputError(f"floor_z must be finite, got {floor_z!r}")
+    top = z0 + 2.4
+    door_y = float(rng.uniform(1.0, 3.3))
+    tx, ty = float(rng.uniform(1.0, 2.2)), float(rng.uniform(0.8, 3.2))
+    bx = float(rng.uniform(4.6, 5.8))
+    pole = (float(rng.uniform(1.0, 3.2)), float(rng.uniform(0.6, 1.0)))
+    parts = [
+        _box_mesh((0, 0, z0 - 0.1), (7, 5, z0)),  # floor
+        _box_mesh((0, -0.1, z0), (7, 0, top)), _box_mesh((0, 5, z0), (7, 5.1, top)),  # long walls
+        _box_mesh((-0.1, 0, z0), (0, 5, top)), _box_mesh((7, 0, z0), (7.1, 5, top)),  # end walls
+        _box_mesh((3.95, 0, z0), (4.05, door_y, top)),  # partition, with a 0.7 m door
+        _box_mesh((3.95, door_y + 0.7, z0), (4.05, 5, top)),
+        _box_mesh((tx, ty, z0 + 0.515), (tx + 1.4, ty + 0.8, z0 + 0.545)),  # table top
+        _box_mesh((bx, 0.3, z0), (bx + 0.9, 0.7, z0 + 0.43)),  # bench
+        _box_mesh((pole[0], pole[1], z0), (pole[0] + 0.03, pole[1] + 0.03, z0 + 1.8)),  # thin pole
+        _box_mesh((5.0, 4.75, z0 + 1.085), (6.5, 5.0, z0 + 1.105)),  # thin shelf on the wall
+    ]
+    for lx in (tx + 0.05, tx + 1.3):  # table legs
+        for ly in (ty + 0.05, ty + 0.7):
+            parts.append(_box_mesh((lx, ly, z0), (lx + 0.05, ly + 0.05, z0 + 0.515)))
+    if ceiling:
+        parts.append(_box_mesh((0, 0, top), (7, 5, top + 0.1)))
+    mesh = parts[0]
+    for part in parts[1:]:
+        mesh += part
+    return mesh
+
+
 def _validate_mesh(mesh: o3d.geometry.TriangleMesh, label: str) -> None:
     """Non-empty, finite vertices, at least one triangle, indices in range."""
     if not isinstance(mesh, o3d.geometry.TriangleMesh):
@@ -800,6 +852,8 @@ class Scene:
             return cls.from_occupancy(random_circles_map(seed=seed), name, wall_height, slice_height)
         if name == "hallway":
             return cls.from_occupancy(hallway_map(seed=seed), name, wall_height, slice_height)
+        if name == "furnished":
+            return cls.from_mesh(furnished_room(seed=seed), name)
         path = SCENES_DIR / _BUILTIN_FILES[name]
         if not path.is_file():
             raise SceneError(f"builtin scene {name!r}: data file {path} is missing")

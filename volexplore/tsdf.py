@@ -13,8 +13,9 @@ Every voxel is in one of three states:
 * ``UNKNOWN``: never observed;
 * ``SEEN_FREE``: observed in front of a surface, farther than ``trunc_pos`` from it
   (explored, but outside the truncation band: no SDF value is stored);
-* ``TSDF``: observed within ``(-trunc_neg, trunc_pos]`` of a surface: holds a
-  mean and a variance.
+* ``TSDF``: observed within the truncation band of a surface (``h <= trunc_pos`` in
+  front, ``trunc_neg`` behind it measured perpendicular to it): holds a mean (the
+  normal-corrected signed distance) and a variance.
 
 Voxel ``(i, j, k)`` has its centre at ``(i, j, k) * voxel_size`` (Open3D's convention).
 """
@@ -41,6 +42,12 @@ o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Warning)
 
 _FORMAT = "volexplore-gaussian-tsdf"
 _FORMAT_VERSION = 1
+
+
+def map_file_path(path: str | Path) -> Path:
+    """Where :meth:`GaussianTSDF.save` writes ``path``: ``.npz`` is added unless it is there."""
+    path = Path(path)
+    return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
 
 
 class VoxelState(IntEnum):
@@ -104,6 +111,14 @@ class GaussianTSDF:
             this, the voxel is associated with the nearest ray only (interpolating
             across an occlusion edge would put a surface in mid-air); default two
             voxels.
+        incidence_floor: the smallest incidence factor ``c`` of the normal-corrected
+            distance ``c h`` (``c = |n . rho| / |n|`` for the ray ``rho`` and the normal
+            ``n`` of the surface it hit, estimated from the depth image; 1 on a
+            fronto-parallel surface): the map stores and truncates the distance
+            perpendicular to the surface rather than the z-depth difference ``h`` of
+            eq. (7), so that the negative band is ``trunc_neg`` thick at any incidence
+            (:func:`volexplore._kernels.integrate_blocks`).  Along a grazing ray the band
+            reaches at most ``trunc_neg / incidence_floor``; default 0.25.
         block_resolution: voxels per block edge.
         slice_height: if given, the map is the paper's 2D slice: only the voxel
             layer containing this height is updated.
@@ -117,6 +132,7 @@ class GaussianTSDF:
         trunc_neg: float | None = None,
         taper_eps: float | None = None,
         depth_jump: float | None = None,
+        incidence_floor: float = 0.25,
         block_resolution: int = 8,
         slice_height: float | None = None,
         initial_blocks: int = 4096,
@@ -130,6 +146,9 @@ class GaussianTSDF:
                 f"taper_eps must satisfy 0 <= taper_eps < trunc_neg ({self.trunc_neg}), got {self.taper_eps!r}"
             )
         self.depth_jump = check_number("depth_jump", 2.0 * self.voxel_size if depth_jump is None else depth_jump)
+        self.incidence_floor = check_number("incidence_floor", incidence_floor)
+        if self.incidence_floor > 1.0:
+            raise InputError(f"incidence_floor must be in (0, 1], got {incidence_floor!r}")
         if isinstance(block_resolution, bool) or block_resolution not in (2, 4, 8, 16, 32):
             raise InputError(f"block_resolution must be a power of two in [2, 32], got {block_resolution!r}")
         self.block_resolution = int(block_resolution)
@@ -286,8 +305,10 @@ class GaussianTSDF:
         if sensor.noise_coeff <= 0.0:
             raise InputError("sensor.noise_coeff must be > 0: the Gaussian TSDF needs a noise model (eq. 5)")
         depth2d = depth.reshape(1, -1) if kind == K.ROW else depth
-        # Per-tile depth bounds (+inf rays count as returns at the maximum range).
-        tiles = K.depth_tiles(depth2d, float(sensor.max_range))
+        # The incidence of every ray on its surface (the negative band is measured perpendicular
+        # to it), then per-tile depth bounds (+inf rays count as returns at the maximum range).
+        factors = K.incidence_factors(kind, params, depth2d, self.voxel_size, self.incidence_floor)
+        tiles = K.depth_tiles(depth2d, factors, float(sensor.max_range))
         z_max = float(tiles[1].max())
         if z_max == -math.inf:
             return  # no usable ray
@@ -308,7 +329,7 @@ class GaussianTSDF:
         mean, precision, state = self._buffers()
         layer_lo, layer_hi = self.layer_bounds
         K.integrate_blocks(
-            kind, params, rot, trans, depth2d, keys, block_mode, block_depth, buf * self.block_resolution ** 3,
+            kind, params, rot, trans, depth2d, factors, keys, block_mode, block_depth, buf * self.block_resolution ** 3,
             mean, precision, state, self.block_resolution, self.voxel_size,
             self.trunc_pos, self.trunc_neg, self.taper_eps, float(sensor.noise_coeff), self.depth_jump,
             layer_lo, layer_hi, float(sensor.max_range),
@@ -317,7 +338,7 @@ class GaussianTSDF:
     def _candidate_keys(self, kind, params, sensor, pose, rot, trans, depth2d, tiles, z_max) -> np.ndarray:
         """Keys of the blocks that the reading can touch: the frustum's bounding box,
         culled block by block against the depth image."""
-        z_far = z_max + self.trunc_neg + self.voxel_size
+        z_far = z_max + self.trunc_neg / float(tiles[3].min()) + self.voxel_size
         if kind == K.PINHOLE:
             u = (np.array([0.0, sensor.width - 1.0]) - sensor.cx) / sensor.fx
             v = (np.array([0.0, sensor.height - 1.0]) - sensor.cy) / sensor.fy
@@ -331,9 +352,9 @@ class GaussianTSDF:
         lo = np.floor(np.floor(corners.min(axis=0) / self.voxel_size) / self.block_resolution).astype(np.int32)
         hi = np.floor(np.ceil(corners.max(axis=0) / self.voxel_size) / self.block_resolution).astype(np.int32)
         layer_lo, layer_hi = self.layer_bounds
-        tmin, tmax, tall = tiles
+        tmin, tmax, tall, tfactor = tiles
         return K.candidate_blocks(
-            kind, params, rot, trans, depth2d, tmin, tmax, tall, lo, hi, self.block_size,
+            kind, params, rot, trans, depth2d, tmin, tmax, tall, tfactor, lo, hi, self.block_size,
             self.trunc_pos, self.trunc_neg, layer_lo, layer_hi, self.voxel_size,
         )
 
@@ -459,21 +480,56 @@ class GaussianTSDF:
 
     # ------------------------------------------------------------------ outputs
     def extract_mesh(self) -> o3d.geometry.TriangleMesh:
-        """Triangle mesh of the zero crossing of the mean (marching cubes over TSDF voxels);
-        a copy of the one extraction per state of the map."""
+        """Triangle mesh of the zero crossing of the mean: marching cubes over the TSDF
+        voxels in 3D; in the 2D slice mode the slice's zero contour (marching squares)
+        extruded to a wall one voxel high around the slice layer.  An empty mesh where the
+        map has no surface.  A copy of the one extraction per state of the map."""
         if self._mesh is None:
-            if self.num_blocks == 0:
-                self._mesh = o3d.geometry.TriangleMesh()
-            else:
-                # Only TSDF voxels have a positive weight (precision); everything else is skipped.
-                self._mesh = self._grid.extract_triangle_mesh(weight_threshold=1e-30).to_legacy()
+            self._mesh = self._extract_slice_mesh() if self.slice_height is not None else self._extract_volume_mesh()
         return o3d.geometry.TriangleMesh(self._mesh)
+
+    def _extract_volume_mesh(self) -> o3d.geometry.TriangleMesh:
+        _, mean, _, _ = self.voxels(VoxelState.TSDF)
+        if not (np.any(mean <= 0.0) and np.any(mean > 0.0)):
+            return o3d.geometry.TriangleMesh()  # no sign change: no zero crossing anywhere
+        try:
+            # Only TSDF voxels have a positive weight (precision); everything else is skipped.
+            return self._grid.extract_triangle_mesh(weight_threshold=1e-30).to_legacy()
+        except RuntimeError as exc:
+            # Open3D fails on colouring an empty result when no cube holds a crossing.
+            if "has shape {0}" in str(exc):
+                return o3d.geometry.TriangleMesh()
+            raise
+
+    def _extract_slice_mesh(self) -> o3d.geometry.TriangleMesh:
+        import contourpy
+
+        centres, _, _, _ = self.voxels(VoxelState.TSDF)
+        mesh = o3d.geometry.TriangleMesh()
+        if len(centres) == 0:
+            return mesh
+        vs = self.voxel_size
+        mean, _, _, extent = self.slice_grid(centres.min(axis=0) - vs, centres.max(axis=0) + vs)
+        x = extent[0] + vs / 2 + vs * np.arange(mean.shape[1])
+        y = extent[2] + vs / 2 + vs * np.arange(mean.shape[0])
+        lines = contourpy.contour_generator(x, y, np.ma.masked_invalid(mean)).lines(0.0)
+        segments = [np.stack([line[:-1], line[1:]], axis=1) for line in lines if len(line) > 1]
+        if not segments:
+            return mesh
+        seg = np.concatenate(segments)  # (S, 2 ends, xy)
+        z_lo, z_hi = self.layer_bounds[0] - 0.25 * vs, self.layer_bounds[1] + 0.25 * vs  # one voxel high
+        corners = np.concatenate([np.c_[seg[:, 0], np.full(len(seg), z_lo)], np.c_[seg[:, 1], np.full(len(seg), z_lo)],
+                                  np.c_[seg[:, 1], np.full(len(seg), z_hi)], np.c_[seg[:, 0], np.full(len(seg), z_hi)]])
+        n = len(seg)
+        quad = np.arange(n)[:, None] + n * np.arange(4)[None, :]
+        triangles = np.concatenate([quad[:, [0, 1, 2]], quad[:, [0, 2, 3]]])
+        mesh.vertices = o3d.utility.Vector3dVector(corners)
+        mesh.triangles = o3d.utility.Vector3iVector(triangles.astype(np.int32))
+        return mesh
 
     def save(self, path: str | Path) -> Path:
         """Write the whole map (configuration and every allocated block) to one ``.npz`` file."""
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_name(path.name + ".npz")
+        path = map_file_path(path)
         keys, buf = self._active()
         order = np.lexsort(keys.T[::-1])  # deterministic block order
         keys, buf = keys[order], buf[order]
@@ -498,7 +554,7 @@ class GaussianTSDF:
         """Constructor arguments that reproduce this map's configuration."""
         return {
             "voxel_size": self.voxel_size, "trunc_pos": self.trunc_pos, "trunc_neg": self.trunc_neg,
-            "taper_eps": self.taper_eps, "depth_jump": self.depth_jump,
+            "taper_eps": self.taper_eps, "depth_jump": self.depth_jump, "incidence_floor": self.incidence_floor,
             "block_resolution": self.block_resolution, "slice_height": self.slice_height,
         }
 

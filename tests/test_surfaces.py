@@ -1,0 +1,118 @@
+"""Closed surfaces at any incidence (the normal-corrected distance of the Gaussian TSDF,
+see ``volexplore._kernels.integrate_blocks``), measured on generated furnished rooms whose
+floors and tables lie off the voxel-centre planes and are seen at grazing angles."""
+
+import math
+
+import numpy as np
+import pytest
+
+import volexplore as vx
+from volexplore import _kernels as K
+from volexplore.mapping import map_views, scripted_views
+from volexplore.robot import T_BODY_CAMERA
+from volexplore.scene import furnished_room
+from volexplore.tsdf import _sensor_params
+
+VOXEL = 0.05
+
+
+def plane_scene(normal, offset):
+    """A large square plane n . x = offset (two triangles)."""
+    n = np.asarray(normal, dtype=np.float64)
+    n /= np.linalg.norm(n)
+    a = np.cross(n, [0.0, 0.0, 1.0] if abs(n[2]) < 0.9 else [1.0, 0.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(n, a)
+    c = n * offset
+    corners = np.array([c + 50 * (sa * a + sb * b) for sa, sb in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    import open3d as o3d
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(corners),
+                                     o3d.utility.Vector3iVector(np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int32)))
+    return vx.Scene.from_mesh(mesh, "plane"), n
+
+
+@pytest.mark.parametrize("normal", [(0.0, 0.0, -1.0), (0.0, -0.5, -1.0), (0.8, 0.0, -0.6), (0.3, -2.0, -0.4)])
+def test_incidence_factor_is_the_normal_dot_the_homogeneous_ray(normal):
+    """c = |n . rho| / |n| (rho = (x/z, y/z, 1)): the perpendicular distance per metre of
+    z-depth difference, computed from a noise-free depth image of a plane seen from the
+    origin, against the plane's own normal; 1 on a fronto-parallel plane."""
+    cam = vx.PinholeCamera.from_fov(64, 48, 58.0, min_range=0.1, max_range=50.0)
+    scene, n = plane_scene(normal, -2.0)  # the camera at the origin looks along +z
+    depth = scene.render_depth(cam, np.eye(4))
+    kind, params = _sensor_params(cam)
+    c = K.incidence_factors(kind, params, depth, VOXEL, 0.0)
+    rays = cam.ray_directions().reshape(cam.height, cam.width, 3)
+    expected = np.abs(rays @ n)
+    ok = np.isfinite(depth)
+    assert ok.mean() > 0.5
+    np.testing.assert_allclose(c[ok], expected[ok], rtol=2e-3)
+    if abs(n[2]) == 1.0:
+        np.testing.assert_allclose(c, 1.0, rtol=1e-6)
+
+
+def test_incidence_factor_of_the_row_sensor_and_its_floor():
+    """The row sensor: a wall at 60 degrees to the optical axis; and no factor below the floor."""
+    row = vx.RowSensor(181, 90.0, min_range=0.1, max_range=50.0)
+    T = T_BODY_CAMERA.copy()  # body at the origin: the row looks along world +x, camera x = -world y
+    scene, n = plane_scene((math.cos(math.radians(60)), math.sin(math.radians(60)), 0.0), 3.0)
+    depth = scene.render_depth(row, T)
+    kind, params = _sensor_params(row)
+    c = K.incidence_factors(kind, params, depth.reshape(1, -1), VOXEL, 0.0)[0]
+    n_cam = T[:3, :3].T @ n
+    expected = np.abs(row.ray_directions() @ n_cam)
+    ok = np.isfinite(depth)
+    np.testing.assert_allclose(c[ok], expected[ok], rtol=2e-3)
+    floored = K.incidence_factors(kind, params, depth.reshape(1, -1), VOXEL, 0.7)[0]
+    assert floored.min() >= 0.7 and np.any(c < 0.7)
+
+
+def test_normal_corrected_mean_is_the_distance_to_an_oblique_plane():
+    """Noise-free views of a floor seen at 20-40 degrees: the TSDF means are the signed
+    distances perpendicular to it (not the z-depth differences, which overstate them by up
+    to 1 / c), and the voxels just below the floor are updated (the negative band is two
+    voxels thick perpendicular to it)."""
+    cam = vx.PinholeCamera.from_fov(160, 120, 58.0, 45.0, min_range=0.3, max_range=6.0)
+    floor_z = 0.19
+    scene, _ = plane_scene((0.0, 0.0, 1.0), floor_z)
+    T = np.eye(4)  # camera at 1.2 m looking along +x, tilted 30 degrees down
+    tilt = math.radians(30)
+    T[:3, :3] = np.array([[0, -math.sin(tilt), math.cos(tilt)], [-1, 0, 0], [0, -math.cos(tilt), -math.sin(tilt)]])
+    T[:3, 3] = (0.0, 0.0, 1.2)
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+    tsdf.integrate(scene.render_depth(cam, T), cam, T)
+    centres, mean, _, _ = tsdf.voxels(vx.VoxelState.TSDF)
+    near = (centres[:, 0] > 1.0) & (centres[:, 0] < 2.5) & (np.abs(centres[:, 1]) < 0.5)
+    assert near.sum() > 100
+    np.testing.assert_allclose(mean[near], centres[near, 2] - floor_z, atol=2e-3)
+    below = near & (centres[:, 2] < floor_z) & (centres[:, 2] > floor_z - VOXEL)
+    assert below.sum() > 20  # the voxel layer under the floor's zero crossing
+
+
+def furnished_mapping(seed, monkeypatch=None, ones=False, views=16):
+    cam = vx.PinholeCamera.from_fov(320, 240, 58.0, 45.0, min_range=0.5, max_range=4.5)
+    scene = vx.Scene.from_mesh(furnished_room(seed), "furnished")
+    if ones:
+        monkeypatch.setattr(K, "incidence_factors", lambda kind, params, d, vs, floor: np.ones(d.shape, np.float32))
+    poses = scripted_views(scene, views, seed=seed)
+    return map_views(scene, cam, poses, vx.GaussianTSDF(VOXEL, trunc_pos=0.3), np.random.default_rng(seed))
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_floors_and_tables_off_the_voxel_planes_come_out_closed(seed, monkeypatch):
+    """Completeness at 1, 2.5, 5 and 10 cm of the surface the views saw, on rooms whose
+    floor lies off the voxel-centre planes (seed 0: z = 0.19 m, table top 0.735 m), against
+    Open3D's native TSDF at weight threshold 0.5 (observed at least once) on the same
+    frames; and the same frames with the z-depth difference of eq. (7) truncated as it is
+    (every incidence factor 1): the mutation that leaves the holes."""
+    result = furnished_mapping(seed)
+    ours, native = result.quality, result.native_quality[0.5]
+    at = ours.completeness_at
+    # One voxel: within 1.5 points of Open3D (thin poles, table legs and door jambs still miss, see the README)
+    assert at[0.05] >= native.completeness_at[0.05] - 0.015
+    assert at[0.10] >= 0.97  # two voxels
+    assert at[0.01] >= 0.80 and at[0.025] >= 0.90
+    # What is there is more accurate than Open3D's (at 640 x 480: under half, see the README).
+    assert ours.accuracy_m <= 0.75 * native.accuracy_m
+    holes = furnished_mapping(seed, monkeypatch, ones=True).quality.completeness_at
+    assert holes[0.05] < at[0.05] - 0.015 and holes[0.01] < at[0.01] - 0.015
