@@ -34,6 +34,7 @@ def test_explore_2d_writes_recording_summary_and_map(tmp_path):
     rec = read_recording(rrd)
     assert rec.complete and rec.config["config"]["seed"] == 3
     assert len(rec.metrics["entropy"].values) == 7
+    assert data["min_clearance_m"] >= 0.2 - 0.025  # ground truth: radius less half a voxel (2D)
 
 
 def test_explore_is_reproducible(tmp_path):
@@ -59,6 +60,8 @@ def test_reproduce_command_short(tmp_path):
     table = (tmp_path / "summary.md").read_text()
     for name in ("circles", "hallway", "intel"):
         assert name in table and (tmp_path / f"{name}.rrd").is_file() and (tmp_path / name / "fig5.png").is_file()
+    runs = json.loads((tmp_path / "summary.json").read_text())["runs"]
+    assert all(r["clearance_kept"] and r["min_clearance_m"] >= 0.2 - 0.025 for r in runs)  # 2D: radius - half a voxel
 
 
 def test_view_missing_file_is_a_clear_error(tmp_path, capsys):

@@ -41,7 +41,7 @@ def test_incidence_factor_is_the_normal_dot_the_homogeneous_ray(normal):
     scene, n = plane_scene(normal, -2.0)  # the camera at the origin looks along +z
     depth = scene.render_depth(cam, np.eye(4))
     kind, params = _sensor_params(cam)
-    c = K.incidence_factors(kind, params, depth, VOXEL, 0.0)
+    c = K.incidence_factors(kind, params, depth, VOXEL, 0.0, 0.0)
     rays = cam.ray_directions().reshape(cam.height, cam.width, 3)
     expected = np.abs(rays @ n)
     ok = np.isfinite(depth)
@@ -58,12 +58,12 @@ def test_incidence_factor_of_the_row_sensor_and_its_floor():
     scene, n = plane_scene((math.cos(math.radians(60)), math.sin(math.radians(60)), 0.0), 3.0)
     depth = scene.render_depth(row, T)
     kind, params = _sensor_params(row)
-    c = K.incidence_factors(kind, params, depth.reshape(1, -1), VOXEL, 0.0)[0]
+    c = K.incidence_factors(kind, params, depth.reshape(1, -1), VOXEL, 0.0, 0.0)[0]
     n_cam = T[:3, :3].T @ n
     expected = np.abs(row.ray_directions() @ n_cam)
     ok = np.isfinite(depth)
     np.testing.assert_allclose(c[ok], expected[ok], rtol=2e-3)
-    floored = K.incidence_factors(kind, params, depth.reshape(1, -1), VOXEL, 0.7)[0]
+    floored = K.incidence_factors(kind, params, depth.reshape(1, -1), VOXEL, 0.7, 0.0)[0]
     assert floored.min() >= 0.7 and np.any(c < 0.7)
 
 
@@ -93,7 +93,7 @@ def furnished_mapping(seed, monkeypatch=None, ones=False, views=16):
     cam = vx.PinholeCamera.from_fov(320, 240, 58.0, 45.0, min_range=0.5, max_range=4.5)
     scene = vx.Scene.from_mesh(furnished_room(seed), "furnished")
     if ones:
-        monkeypatch.setattr(K, "incidence_factors", lambda kind, params, d, vs, floor: np.ones(d.shape, np.float32))
+        monkeypatch.setattr(K, "incidence_factors", lambda kind, params, d, vs, floor, noise: np.ones(d.shape, np.float32))
     poses = scripted_views(scene, views, seed=seed)
     return map_views(scene, cam, poses, vx.GaussianTSDF(VOXEL, trunc_pos=0.3), np.random.default_rng(seed))
 

@@ -133,7 +133,7 @@ INCIDENCE_STENCIL_MAX = 12
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def incidence_factors(kind, params, depth2d, voxel_size, floor):
+def incidence_factors(kind, params, depth2d, voxel_size, floor, noise_coeff):
     """Per pixel of a (H, W) depth image (the row sensor's is (1, N)), the incidence
     factor ``c = |n . rho| / |n|`` of its ray ``rho`` (homogeneous, ``e3^T rho = 1``) on the
     normal ``n`` of the surface it hit, estimated from the depth image alone; at least
@@ -146,15 +146,16 @@ def incidence_factors(kind, params, depth2d, voxel_size, floor):
     small at grazing incidence.  The surface's tangents are finite differences of the
     back-projected points over a stencil of about four voxels at the pixel's depth (at
     least one pixel, at most :data:`INCIDENCE_STENCIL_MAX`), central where the two sides
-    agree and one-sided across a depth discontinuity (the side that moves least).  Pixels
-    without a valid return, or without a valid neighbour on either side, get 1 (eq. 7
+    agree and one-sided at a crease (the more oblique side); a side across a depth jump (more than the steepest surface ``floor`` allows,
+    plus the noise of ``noise_coeff``, eq. 23) is shortened or left out.  Pixels without a
+    valid return, or without a neighbour on the same surface on either side, get 1 (eq. 7
     unchanged)."""
     h, w = depth2d.shape
     out = np.ones((h, w), dtype=np.float32)
     f = params[0] if kind == PINHOLE else 1.0 / params[1]  # pixels per unit of the image plane
     for r in prange(h):
         for c in range(w):
-            out[r, c] = _incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor)
+            out[r, c] = _incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff)
     return out
 
 
@@ -170,46 +171,68 @@ def _back_project(kind, params, depth2d, r, c):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _tangent(kind, params, depth2d, r, c, dr, dc, x0, y0, z0):
-    """The surface tangent at pixel (r, c) along the image step (dr, dc): central
-    difference where both sides agree, else the side that moves least."""
+def _side(kind, params, depth2d, r, c, dr, dc, k, z0, slope, noise):
+    """The point ``j`` pixels from (r, c) along (dr, dc), for the largest ``j`` of
+    ``k, k // 4, 1`` whose depth is a return on the same surface: its z-depth differs from
+    ``z0`` by at most ``j * slope`` (the steepest surface the floor allows) plus the noise.
+    Returns ``(x, y, z, j)``, ``j = 0`` when even the next pixel is across a jump."""
     h, w = depth2d.shape
-    ok_a = ok_b = False
-    xa = ya = za = xb = yb = zb = 0.0
-    if 0 <= r - dr < h and 0 <= c - dc < w:
-        xa, ya, za, ok_a = _back_project(kind, params, depth2d, r - dr, c - dc)
-    if 0 <= r + dr < h and 0 <= c + dc < w:
-        xb, yb, zb, ok_b = _back_project(kind, params, depth2d, r + dr, c + dc)
-    mx, my, mz = x0 - xa, y0 - ya, z0 - za  # backward
-    px, py, pz = xb - x0, yb - y0, zb - z0  # forward
-    if ok_a and ok_b:
+    j = k
+    while True:
+        rr, cc = r + j * dr, c + j * dc
+        if 0 <= rr < h and 0 <= cc < w:
+            x, y, z, ok = _back_project(kind, params, depth2d, rr, cc)
+            if ok and abs(z - z0) <= j * slope + noise:
+                return x, y, z, j
+        if j == 1:
+            return 0.0, 0.0, 0.0, 0
+        j = max(1, j // 4)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _tangent(kind, params, depth2d, r, c, dr, dc, k, x0, y0, z0, slope, noise):
+    """The surface tangent at pixel (r, c) along the image step (dr, dc), per pixel:
+    central difference where both sides agree, else (a crease: a wall meeting the floor)
+    the side that moves most, the more oblique surface, whose band must be the wider; a
+    side across a depth jump (an occlusion edge) is shortened or left out (:func:`_side`)."""
+    xa, ya, za, ja = _side(kind, params, depth2d, r, c, -dr, -dc, k, z0, slope, noise)
+    xb, yb, zb, jb = _side(kind, params, depth2d, r, c, dr, dc, k, z0, slope, noise)
+    if ja > 0:
+        mx, my, mz = (x0 - xa) / ja, (y0 - ya) / ja, (z0 - za) / ja  # backward
+    if jb > 0:
+        px, py, pz = (xb - x0) / jb, (yb - y0) / jb, (zb - z0) / jb  # forward
+    if ja > 0 and jb > 0:
         nm = math.sqrt(mx * mx + my * my + mz * mz)
         npl = math.sqrt(px * px + py * py + pz * pz)
         ex, ey, ez = px - mx, py - my, pz - mz
         if math.sqrt(ex * ex + ey * ey + ez * ez) <= 0.5 * max(nm, npl):
             return mx + px, my + py, mz + pz, True
-        if nm <= npl:
+        if nm >= npl:
             return mx, my, mz, True
         return px, py, pz, True
-    if ok_a:
+    if ja > 0:
         return mx, my, mz, True
-    if ok_b:
+    if jb > 0:
         return px, py, pz, True
     return 0.0, 0.0, 0.0, False
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor):
+def _incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff):
     x0, y0, z0, ok = _back_project(kind, params, depth2d, r, c)
     if not ok:
         return 1.0
     k = int(4.0 * voxel_size * f / z0 + 0.5)
     k = min(max(k, 1), INCIDENCE_STENCIL_MAX)
-    ux, uy, uz, ok_u = _tangent(kind, params, depth2d, r, c, 0, k, x0, y0, z0)
+    # A surface with incidence factor c changes z-depth by at most z / (c f) per pixel;
+    # more than that (at the floor, plus three noise deviations of a difference) is a jump.
+    slope = z0 / (max(floor, 0.05) * f)
+    noise = 4.25 * noise_coeff * z0 * z0
+    ux, uy, uz, ok_u = _tangent(kind, params, depth2d, r, c, 0, 1, k, x0, y0, z0, slope, noise)
     if not ok_u:
         return 1.0
     if kind == PINHOLE:
-        vx, vy, vz, ok_v = _tangent(kind, params, depth2d, r, c, k, 0, x0, y0, z0)
+        vx, vy, vz, ok_v = _tangent(kind, params, depth2d, r, c, 1, 0, k, x0, y0, z0, slope, noise)
         if not ok_v:
             return 1.0
         nx = uy * vz - uz * vy

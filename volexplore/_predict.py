@@ -263,7 +263,7 @@ def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res
     img = depth[v].reshape(img_h, img_w)
     for j in range(n_rays):
         factors[v, j] = _incidence_one(kind, params, img, j // img_w, j % img_w, params[0] if kind == PINHOLE
-                                       else 1.0 / params[1], vs, incidence_floor)
+                                       else 1.0 / params[1], vs, incidence_floor, 0.0)  # noise-free prediction
     for j in range(n_rays):
         d = depth[v, j]
         if d != d:

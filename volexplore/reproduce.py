@@ -56,18 +56,22 @@ def reproduce(out: Path, *, paper: bool = False, steps: int | None = None, progr
             "seen_cells": summary["seen_cells"],
             "median_plan_ms": 1000.0 * float(np.median(summary["plan_time_s"])) if summary["plan_time_s"] else 0.0,
             "stop_reason": summary["stop_reason"], "paper_time_s": PAPER_TIMES[name],
+            # Ground truth (evaluation): the clearance kept, and whether it is the radius less half a voxel.
+            "min_clearance_m": summary["min_clearance_m"],
+            "clearance_kept": summary["min_clearance_m"] >= config.robot.radius - 0.5 * config.map.voxel_size,
             "figures": {k: str(v) for k, v in figures.items()},
         })
         print(f"{name}: coverage {summary['coverage'] * 100:.1f}% after {summary['sim_time_s']:.0f} s "
               f"({summary['stop_reason']})")
     lines = ["| environment | coverage | steps | simulated time (s) | paper's last snapshot (s) | path (m) "
-             "| final entropy (nats) | TSDF cells | seen cells | median plan (ms) | stop |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| final entropy (nats) | TSDF cells | seen cells | median plan (ms) | min clearance (m) | stop |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         paper_t = "-" if r["paper_time_s"] is None else f"{r['paper_time_s']:.0f}"
         lines.append(f"| {r['environment']} | {r['coverage'] * 100:.1f}% | {r['steps']} | {r['sim_time_s']:.0f} "
                      f"| {paper_t} | {r['path_length_m']:.1f} | {r['entropy']:.0f} | {r['tsdf_cells']} "
-                     f"| {r['seen_cells']} | {r['median_plan_ms']:.1f} | {r['stop_reason']} |")
+                     f"| {r['seen_cells']} | {r['median_plan_ms']:.1f} | {r['min_clearance_m']:.3f}"
+                     f"{'' if r['clearance_kept'] else ' (below radius - half a voxel)'} | {r['stop_reason']} |")
     settings = "paper (sigma0 = 0.001)" if paper else "default"
     (out / "summary.md").write_text(f"# 2D reproduction, {settings} settings\n\n" + "\n".join(lines) + "\n")
     write_json(out / "summary.json", {"settings": settings, "runs": rows})

@@ -307,7 +307,8 @@ class GaussianTSDF:
         depth2d = depth.reshape(1, -1) if kind == K.ROW else depth
         # The incidence of every ray on its surface (the negative band is measured perpendicular
         # to it), then per-tile depth bounds (+inf rays count as returns at the maximum range).
-        factors = K.incidence_factors(kind, params, depth2d, self.voxel_size, self.incidence_floor)
+        factors = K.incidence_factors(kind, params, depth2d, self.voxel_size, self.incidence_floor,
+                                      float(sensor.noise_coeff))
         tiles = K.depth_tiles(depth2d, factors, float(sensor.max_range))
         z_max = float(tiles[1].max())
         if z_max == -math.inf:
@@ -489,17 +490,38 @@ class GaussianTSDF:
         return o3d.geometry.TriangleMesh(self._mesh)
 
     def _extract_volume_mesh(self) -> o3d.geometry.TriangleMesh:
-        _, mean, _, _ = self.voxels(VoxelState.TSDF)
-        if not (np.any(mean <= 0.0) and np.any(mean > 0.0)):
-            return o3d.geometry.TriangleMesh()  # no sign change: no zero crossing anywhere
+        centres, mean, _, _ = self.voxels(VoxelState.TSDF)
+        if not np.any(mean <= 0.0):
+            return o3d.geometry.TriangleMesh()  # nothing behind a surface: no zero crossing anywhere
+        # Marching cubes reads the mean where the weight (precision) is positive.  A voxel
+        # seen free lies beyond the positive truncation of every surface seen through it;
+        # next to a voxel v less than 1.5 voxels behind a surface (mean mu_v) it takes part,
+        # so that the surface between the two is closed too (the face of a door jamb or of
+        # a thin pole, whose front voxels the rays past its edge saw free).  Its value puts
+        # the crossing |mu_v| from v: voxel - |mu_v| (averaged over its neighbours v).  The
+        # map keeps no value there: the buffers are restored before returning.
+        vs = self.voxel_size
+        near = (mean <= 0.0) & (mean > -1.5 * vs)
+        behind = np.round(centres[near] / vs).astype(np.int64)
+        steps = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+        flat, found = self._flat_indices((behind[:, None, :] + steps[None]).reshape(-1, 3))
+        mu = np.repeat(mean[near], len(steps))
+        mean_buf, prec_buf, state_buf = self._buffers()
+        is_free = found & (state_buf[flat] == VoxelState.SEEN_FREE)
+        free, pair = np.unique(flat[is_free], return_inverse=True)
+        value = np.bincount(pair, weights=vs + mu[is_free]) / np.bincount(pair)
+        mean_buf[free] = np.maximum(value, 0.1 * vs)
+        prec_buf[free] = np.finfo(np.float32).tiny
         try:
-            # Only TSDF voxels have a positive weight (precision); everything else is skipped.
-            return self._grid.extract_triangle_mesh(weight_threshold=1e-30).to_legacy()
+            return self._grid.extract_triangle_mesh(weight_threshold=np.finfo(np.float32).tiny / 2).to_legacy()
         except RuntimeError as exc:
             # Open3D fails on colouring an empty result when no cube holds a crossing.
             if "has shape {0}" in str(exc):
                 return o3d.geometry.TriangleMesh()
             raise
+        finally:
+            mean_buf[free] = 0.0
+            prec_buf[free] = 0.0
 
     def _extract_slice_mesh(self) -> o3d.geometry.TriangleMesh:
         import contourpy
@@ -509,7 +531,8 @@ class GaussianTSDF:
         if len(centres) == 0:
             return mesh
         vs = self.voxel_size
-        mean, _, _, extent = self.slice_grid(centres.min(axis=0) - vs, centres.max(axis=0) + vs)
+        mean, _, state, extent = self.slice_grid(centres.min(axis=0) - vs, centres.max(axis=0) + vs)
+        mean[state == VoxelState.SEEN_FREE] = self.trunc_pos  # beyond the positive truncation, as in 3D
         x = extent[0] + vs / 2 + vs * np.arange(mean.shape[1])
         y = extent[2] + vs / 2 + vs * np.arange(mean.shape[0])
         lines = contourpy.contour_generator(x, y, np.ma.masked_invalid(mean)).lines(0.0)
