@@ -21,7 +21,11 @@ def cmd_map(args: argparse.Namespace) -> int:
     from .mapping import map_views, scripted_views
     from .runner import check_writable, write_json
     from .scene import Scene
+    from .sequence_cli import cmd_map_sequence, reject_sequence_flags
 
+    if Path(args.scene).is_dir():  # a user's posed depth sequence
+        return cmd_map_sequence(args)
+    reject_sequence_flags(args)
     config = load_config(args.config) if args.config else Config()
     if args.seed is not None:
         config.seed = args.seed
@@ -133,17 +137,22 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .sequence_cli import add_sequence_arguments
+
     parser = argparse.ArgumentParser(prog="volexplore", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("map", help="map a scene along a scripted trajectory and print the accuracy")
-    p.add_argument("scene", help="builtin name (office, intel, circles, hallway), mesh file or ROS map .yaml")
+    p = sub.add_parser("map", help="map a scene along a scripted trajectory and print the accuracy, "
+                                   "or fuse a posed depth sequence (a folder)")
+    p.add_argument("scene", help="builtin name (office, intel, circles, hallway), mesh file or ROS map .yaml; "
+                                 "or a sequence folder (Open3D's depth/*.png + .log, or TUM RGB-D)")
     p.add_argument("--views", type=int, default=24, help="number of depth views (default 24)")
     p.add_argument("--seed", type=int, default=None, help="noise seed (default: the config's, 0)")
     p.add_argument("--config", type=Path, default=None, help="TOML configuration")
     p.add_argument("--save-mesh", type=Path, default=None, help="write the reconstructed mesh (.ply)")
     p.add_argument("--save-map", type=Path, default=None, help="write the map (.npz, GaussianTSDF.load reads it)")
     p.add_argument("--summary", type=Path, default=None, help="write a JSON summary")
+    add_sequence_arguments(p)
     p.set_defaults(func=cmd_map)
 
     p = sub.add_parser("explore", help="explore a scene autonomously, recording the run to .rrd")

@@ -21,6 +21,7 @@ Voxel ``(i, j, k)`` has its centre at ``(i, j, k) * voxel_size`` (Open3D's conve
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
 from dataclasses import dataclass
@@ -34,13 +35,15 @@ from . import _kernels as K
 from ._predict import frontier_keys, unpack_voxel_keys
 from .errors import InputError, MapFileError, check_number
 from .se3 import check_pose
-from .sensors import PinholeCamera, RowSensor, Sensor, check_depth
+from .sensors import KINECT_NOISE_COEFF, PinholeCamera, RowSensor, Sensor, check_depth
 
 o3c = o3d.core
 o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Warning)
 
 _FORMAT = "volexplore-gaussian-tsdf"
-_FORMAT_VERSION = 1
+_FORMAT_VERSION = 2
+#: Versions that :meth:`GaussianTSDF.load` reads (1: before depth_min and noise_coeff were saved).
+_READABLE_VERSIONS = (1, 2)
 
 
 class VoxelState(IntEnum):
@@ -108,6 +111,11 @@ class GaussianTSDF:
         slice_height: if given, the map is the paper's 2D slice: only the voxel
             layer containing this height is updated.
         initial_blocks: initial block capacity (the grid grows as needed).
+        depth_min: minimum range (metres) of :meth:`integrate` in Open3D's form: closer
+            readings say nothing (REP 117 ``-inf``); default 0 (Open3D has none).
+        noise_coeff: the depth noise model of :meth:`integrate` in Open3D's form,
+            ``sigma(z) = noise_coeff * z^2`` (eq. 5, 23); default the Kinect's 1.425e-3.
+            (The sensor form takes both from its sensor.)
     """
 
     def __init__(
@@ -120,7 +128,11 @@ class GaussianTSDF:
         block_resolution: int = 8,
         slice_height: float | None = None,
         initial_blocks: int = 4096,
+        depth_min: float = 0.0,
+        noise_coeff: float = KINECT_NOISE_COEFF,
     ) -> None:
+        self.depth_min = check_number("depth_min", depth_min, strict=False)
+        self.noise_coeff = check_number("noise_coeff", noise_coeff)
         self.voxel_size = check_number("voxel_size", voxel_size)
         self.trunc_pos = check_number("trunc_pos", trunc_pos)
         self.trunc_neg = check_number("trunc_neg", 2.0 * self.voxel_size if trunc_neg is None else trunc_neg)
@@ -271,7 +283,49 @@ class GaussianTSDF:
         return self.num_blocks * self.block_resolution ** 3 * (4 + 4 + 1)
 
     # -------------------------------------------------------------- integration
-    def integrate(self, depth: np.ndarray, sensor: Sensor, T_world_sensor: np.ndarray) -> None:
+    def integrate(self, depth, sensor, T_world_sensor, depth_scale: float | None = None,
+                  depth_max: float | None = None) -> None:
+        """Fuse one depth image, in either of two forms told apart by the second argument:
+
+        * ``integrate(depth, sensor, T_world_sensor)``: volexplore's own, a
+          :class:`PinholeCamera` or :class:`RowSensor` and a world-from-sensor pose
+          (see :meth:`_integrate_sensor`);
+        * ``integrate(depth, intrinsic, extrinsic, depth_scale=1000.0, depth_max=3.0)``:
+          Open3D's ``VoxelBlockGrid.integrate`` (see :meth:`integrate_open3d`).
+        """
+        if isinstance(sensor, (PinholeCamera, RowSensor)):
+            if depth_scale is not None or depth_max is not None:
+                raise InputError("depth_scale and depth_max belong to integrate(depth, intrinsic, extrinsic, ...); "
+                                 "with a sensor, depth is in metres and the sensor has its range")
+            return self._integrate_sensor(depth, sensor, T_world_sensor)
+        return self.integrate_open3d(depth, sensor, T_world_sensor, 1000.0 if depth_scale is None else depth_scale,
+                                     3.0 if depth_max is None else depth_max)
+
+    def integrate_open3d(self, depth, intrinsic, extrinsic, depth_scale: float = 1000.0,
+                         depth_max: float = 3.0) -> None:
+        """Fuse one depth image given as to Open3D's ``VoxelBlockGrid.integrate``.
+
+        ``depth``: an ``open3d.t.geometry.Image`` or numpy array ``(H, W)``, uint16 or float32,
+        divided by ``depth_scale`` (float32 metres need ``depth_scale=1.0``, as in Open3D);
+        zero means no return.  ``intrinsic``: 3x3 ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` in
+        Open3D's pixel convention (centres at ``u + 0.5``); ``extrinsic``: 4x4 camera from world;
+        each an ``open3d.core.Tensor`` or numpy array.  Readings beyond ``depth_max`` clear the
+        space in front of them up to ``depth_max``; the minimum range and the noise model are
+        this map's ``depth_min`` and ``noise_coeff``.  The same frames through
+        ``integrate(depth_m, camera, T_world_camera)`` give the same map
+        (:mod:`volexplore.open3d_interface` has the conversion table)."""
+        from .open3d_interface import camera_from_open3d, depth_to_metres, world_from_camera
+
+        depth_max = check_number("depth_max", depth_max)
+        if depth_max <= self.depth_min:
+            raise InputError(f"depth_max ({depth_max}) must be > the map's depth_min ({self.depth_min})")
+        metres = depth_to_metres(depth, depth_scale, self.depth_min, depth_max)
+        camera = camera_from_open3d(intrinsic, metres.shape[1], metres.shape[0], depth_min=self.depth_min,
+                                    depth_max=depth_max, noise_coeff=self.noise_coeff)
+        T_world_camera = world_from_camera(extrinsic)  # Open3D's extrinsic is camera from world
+        self._integrate_sensor(metres, camera, T_world_camera)
+
+    def _integrate_sensor(self, depth: np.ndarray, sensor: Sensor, T_world_sensor: np.ndarray) -> None:
         """Fuse one depth reading taken from ``T_world_sensor`` (Sec. III-A).
 
         ``depth`` holds z-depths in metres of ``sensor.shape`` (NaN: no return).
@@ -500,29 +554,59 @@ class GaussianTSDF:
             "voxel_size": self.voxel_size, "trunc_pos": self.trunc_pos, "trunc_neg": self.trunc_neg,
             "taper_eps": self.taper_eps, "depth_jump": self.depth_jump,
             "block_resolution": self.block_resolution, "slice_height": self.slice_height,
+            "depth_min": self.depth_min, "noise_coeff": self.noise_coeff,
         }
 
     @classmethod
     def load(cls, path: str | Path) -> "GaussianTSDF":
-        """Read a map written by :meth:`save`."""
+        """Read a map written by :meth:`save` (format versions 1 and 2).  A file of another
+        format or version, or a damaged one, raises :class:`MapFileError` naming it."""
         path = Path(path)
         if not path.is_file():
             raise MapFileError(f"map file {path} does not exist")
         try:
             with np.load(path, allow_pickle=False) as data:
+                missing = {"meta", "keys", "mean", "precision", "state"} - set(data.files)
+                if missing:
+                    raise MapFileError(f"{path} is not a volexplore map file (no {', '.join(sorted(missing))} array)")
                 meta = json.loads(str(data["meta"]))
+                if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
+                    got = meta.get("format") if isinstance(meta, dict) else None
+                    raise MapFileError(f"{path} is not a volexplore map file (format {got!r})")
+                if meta.get("version") not in _READABLE_VERSIONS:
+                    raise MapFileError(f"{path} is a volexplore map of format version {meta.get('version')!r}; "
+                                       f"this volexplore reads versions {', '.join(map(str, _READABLE_VERSIONS))}")
                 arrays = {name: data[name] for name in ("keys", "mean", "precision", "state")}
-        except (OSError, ValueError, KeyError, EOFError) as exc:
-            raise MapFileError(f"{path} is not a readable volexplore map file: {exc}") from exc
-        if meta.get("format") != _FORMAT or meta.get("version") != _FORMAT_VERSION:
-            raise MapFileError(f"{path} is not a volexplore map file (format {meta.get('format')!r})")
-        meta.pop("format")
-        meta.pop("version")
+        except MapFileError:
+            raise
+        except Exception as exc:  # zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError ...
+            raise MapFileError(f"{path} is not a readable volexplore map file (damaged? {type(exc).__name__}: "
+                               f"{exc})") from exc
+        config = {k: v for k, v in meta.items() if k not in ("format", "version")}
+        known = set(inspect.signature(cls.__init__).parameters) - {"self", "initial_blocks"}
+        if set(config) - known:
+            raise MapFileError(f"{path}: unknown map settings {sorted(set(config) - known)}")
         keys = arrays["keys"]
-        tsdf = cls(**meta, initial_blocks=max(1, 2 * len(keys)))
+        try:
+            tsdf = cls(**config, initial_blocks=max(1, 2 * len(keys)))
+        except (InputError, TypeError) as exc:
+            raise MapFileError(f"{path}: bad map settings: {exc}") from exc
         res = tsdf.block_resolution
-        if arrays["mean"].shape != (len(keys), res, res, res):
-            raise MapFileError(f"{path}: block arrays do not match the block resolution {res}")
+        shape = (len(keys), res, res, res)
+        if keys.ndim != 2 or keys.shape[1:] != (3,) or not np.issubdtype(keys.dtype, np.integer):
+            raise MapFileError(f"{path}: block keys must be an (N, 3) integer array, got {keys.shape} {keys.dtype}")
+        for name, dtype in (("mean", np.float32), ("precision", np.float32), ("state", np.uint8)):
+            if arrays[name].shape != shape or arrays[name].dtype != dtype:
+                raise MapFileError(f"{path}: {name} must be a {dtype.__name__} array of shape {shape} "
+                                   f"(block resolution {res}), got {arrays[name].dtype} {arrays[name].shape}")
+        if len(np.unique(keys, axis=0)) != len(keys):
+            raise MapFileError(f"{path}: repeated block keys")
+        if not np.isin(arrays["state"], (VoxelState.UNKNOWN, VoxelState.SEEN_FREE, VoxelState.TSDF)).all():
+            raise MapFileError(f"{path}: voxel states must be 0, 1 or 2")
+        tsdf_voxels = arrays["state"] == VoxelState.TSDF
+        if not (np.isfinite(arrays["mean"][tsdf_voxels]).all() and (arrays["precision"][tsdf_voxels] > 0).all()
+                and np.isfinite(arrays["precision"][tsdf_voxels]).all()):
+            raise MapFileError(f"{path}: TSDF voxels must have a finite mean and a finite precision > 0")
         if len(keys):
             buf = tsdf._allocate(keys)
             mean_buf, prec_buf, state_buf = tsdf._buffers()
@@ -531,3 +615,156 @@ class GaussianTSDF:
             prec_buf[flat] = arrays["precision"].reshape(-1)
             state_buf[flat] = arrays["state"].reshape(-1)
         return tsdf
+
+    # ------------------------------------------------------------ uncertainty
+    def _trilinear(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Trilinear interpolation weights over the 8 voxels around each point (N, 3):
+        ``(weights (N, 8), mean (N, 8), variance (N, 8), is_tsdf (N, 8))``, mean and
+        variance NaN at the corners that are not TSDF voxels."""
+        g = points / self.voxel_size
+        base = np.floor(g).astype(np.int64)
+        frac = g - base
+        corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=np.int64)
+        idx = (base[:, None, :] + corners[None]).reshape(-1, 3)
+        weights = np.prod(np.where(corners[None] == 1, frac[:, None, :], 1.0 - frac[:, None, :]), axis=2)
+        flat, found = self._flat_indices(idx)
+        mean_buf, prec_buf, state_buf = self._buffers()
+        state = np.zeros(len(idx), dtype=np.uint8)
+        state[found] = state_buf[flat[found]]
+        is_tsdf = (state == VoxelState.TSDF).reshape(-1, 8)
+        flat = flat.reshape(-1, 8)
+        mean = np.where(is_tsdf, mean_buf[flat], np.nan) if len(flat) else np.zeros((0, 8))
+        with np.errstate(divide="ignore"):
+            variance = np.where(is_tsdf, 1.0 / prec_buf[flat].astype(np.float64), np.nan) if len(flat) else mean
+        return weights, mean, variance, is_tsdf
+
+    def signed_distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Signed distance at ``points`` (N, 3) by trilinear interpolation of the voxel means.
+
+        Returns ``(distance, variance, valid)``: ``distance = sum_k w_k mu_k`` over the 8
+        voxels around the point (trilinear weights ``w_k``), its variance
+        ``sum_k w_k^2 sigma_k^2`` (the voxels' beliefs are independent, eq. 3), and
+        ``valid``, true where every voxel with ``w_k > 0`` is a TSDF voxel (the point is
+        inside the truncation band); distance and variance are NaN elsewhere."""
+        points = self._check_points(points)
+        w, mean, var, is_tsdf = self._trilinear(points)
+        valid = np.all(is_tsdf | (w <= 0.0), axis=1)
+        distance = np.full(len(points), np.nan)
+        variance = np.full(len(points), np.nan)
+        wv = np.where(w > 0.0, w, 0.0)[valid]
+        distance[valid] = np.sum(wv * np.nan_to_num(mean[valid]), axis=1)
+        variance[valid] = np.sum(wv * wv * np.nan_to_num(var[valid]), axis=1)
+        return distance, variance, valid
+
+    @staticmethod
+    def _check_points(points: np.ndarray) -> np.ndarray:
+        points = np.asarray(points, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 3:
+            raise InputError(f"points must have shape (N, 3), got {points.shape}")
+        if not np.isfinite(points).all():
+            raise InputError("points contain NaN or infinite coordinates")
+        return points
+
+    def interpolated_variance(self, points: np.ndarray) -> np.ndarray:
+        """Variance at ``points`` (N, 3) interpolated trilinearly over the TSDF voxels around
+        each point (the weights renormalised over them); NaN where none is a TSDF voxel.
+        On a marching-cubes vertex, which lies on an edge between two TSDF voxels, this is
+        the linear interpolation of their variances along the edge."""
+        w, _, var, is_tsdf = self._trilinear(self._check_points(points))
+        w = np.where(is_tsdf, w, 0.0)
+        total = w.sum(axis=1)
+        out = np.full(len(w), np.nan)
+        ok = total > 0.0
+        out[ok] = np.sum(w[ok] * np.nan_to_num(var[ok]), axis=1) / total[ok]
+        return out
+
+    def extract_variance_mesh(self, log_range: tuple[float, float] | None = None) -> o3d.t.geometry.TriangleMesh:
+        """The mesh of :meth:`extract_mesh` with each vertex's interpolated variance
+        (:meth:`interpolated_variance`, m^2) as the vertex attribute ``variance`` (float32,
+        (N, 1)) and ``colors``: viridis over log10 variance (dark = certain), over
+        ``log_range`` (default the vertices' 1st-99th percentile).  Write it with
+        :func:`write_variance_ply` to keep the scalar."""
+        from .recorder import VARIANCE_LUT
+
+        legacy = self.extract_mesh()
+        mesh = o3d.t.geometry.TriangleMesh.from_legacy(legacy)
+        vertices = np.asarray(legacy.vertices)
+        variance = self.interpolated_variance(vertices) if len(vertices) else np.zeros(0)
+        logv = np.log10(variance) if len(variance) else variance
+        if log_range is None:
+            log_range = tuple(np.nanpercentile(logv, [1.0, 99.0])) if np.isfinite(logv).any() else (-6.0, -2.0)
+        lo, hi = float(log_range[0]), float(log_range[1])
+        t = np.clip((np.nan_to_num(logv, nan=hi) - lo) / max(hi - lo, 1e-12), 0.0, 1.0)
+        colours = VARIANCE_LUT[np.round(t * (len(VARIANCE_LUT) - 1)).astype(np.intp)].astype(np.float32) / 255.0
+        mesh.vertex["variance"] = o3c.Tensor(variance.astype(np.float32).reshape(-1, 1))
+        mesh.vertex.colors = o3c.Tensor(colours.reshape(-1, 3))
+        return mesh
+
+    def point_cloud(self, which: str = "tsdf", lo: np.ndarray | None = None,
+                    hi: np.ndarray | None = None) -> o3d.t.geometry.PointCloud:
+        """The voxels the map holds as an ``open3d.t.geometry.PointCloud`` (positions: voxel
+        centres, float32):
+
+        * ``"tsdf"``: TSDF voxels, with attributes ``mean`` (m) and ``variance`` (m^2), (N, 1);
+        * ``"free"``: seen-free voxels;
+        * ``"frontier"``: frontier voxels (unseen, face-adjacent to seen-free ones) inside
+          ``lo..hi`` (default: the allocated blocks' bounding box).
+
+        Each also carries ``state`` (uint8 :class:`VoxelState`, (N, 1))."""
+        if which == "frontier":
+            if lo is None or hi is None:
+                keys, _ = self._active()
+                if len(keys) == 0:
+                    lo, hi = np.zeros(3), np.zeros(3)
+                else:
+                    lo = keys.min(axis=0) * self.block_size - self.voxel_size
+                    hi = (keys.max(axis=0) + 1) * self.block_size
+            centres = self.frontiers(lo, hi)
+            mean = variance = None
+            state = np.full(len(centres), VoxelState.UNKNOWN, dtype=np.uint8)
+        elif which in ("tsdf", "free"):
+            centres, mean, variance, state = self.voxels(VoxelState.TSDF if which == "tsdf" else VoxelState.SEEN_FREE)
+        else:
+            raise InputError(f"which must be 'tsdf', 'free' or 'frontier', got {which!r}")
+        pcd = o3d.t.geometry.PointCloud(o3c.Tensor(np.ascontiguousarray(centres, dtype=np.float32).reshape(-1, 3)))
+        if which == "tsdf":
+            pcd.point["mean"] = o3c.Tensor(mean.astype(np.float32).reshape(-1, 1))
+            pcd.point["variance"] = o3c.Tensor(variance.astype(np.float32).reshape(-1, 1))
+        pcd.point["state"] = o3c.Tensor(state.astype(np.uint8).reshape(-1, 1))
+        return pcd
+
+
+def write_variance_ply(path: str | Path, mesh: o3d.t.geometry.TriangleMesh) -> Path:
+    """Write a mesh from :meth:`GaussianTSDF.extract_variance_mesh` as a binary PLY that keeps
+    the per-vertex ``variance`` as a float property beside x, y, z and red, green, blue
+    (Open3D's own PLY writer drops custom attributes; its readers, e.g.
+    ``open3d.t.io.read_point_cloud``, read the property back)."""
+    path = Path(path)
+    v = mesh.vertex.positions.numpy().astype(np.float32)
+    n = len(v)
+    variance = mesh.vertex["variance"].numpy().reshape(-1).astype(np.float32) if "variance" in mesh.vertex \
+        else np.full(n, np.nan, np.float32)
+    colours = (np.clip(mesh.vertex.colors.numpy(), 0, 1) * 255).round().astype(np.uint8) if "colors" in mesh.vertex \
+        else np.full((n, 3), 200, np.uint8)
+    tri = mesh.triangle.indices.numpy().astype(np.int32) if "indices" in mesh.triangle else np.zeros((0, 3), np.int32)
+    vert = np.empty(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"),
+                              ("blue", "u1"), ("variance", "<f4")])
+    vert["x"], vert["y"], vert["z"] = v[:, 0], v[:, 1], v[:, 2]
+    vert["red"], vert["green"], vert["blue"] = colours[:, 0], colours[:, 1], colours[:, 2]
+    vert["variance"] = variance
+    faces = np.empty(len(tri), dtype=[("n", "u1"), ("i", "<i4", (3,))])
+    faces["n"] = 3
+    faces["i"] = tri
+    header = ("ply\nformat binary_little_endian 1.0\ncomment volexplore Gaussian TSDF: per-vertex variance (m^2)\n"
+              f"element vertex {n}\nproperty float x\nproperty float y\nproperty float z\n"
+              "property uchar red\nproperty uchar green\nproperty uchar blue\nproperty float variance\n"
+              f"element face {len(tri)}\nproperty list uchar int vertex_indices\nend_header\n")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "wb") as f:
+            f.write(header.encode("ascii"))
+            f.write(vert.tobytes())
+            f.write(faces.tobytes())
+    except OSError as exc:
+        raise InputError(f"cannot write mesh file {path}: {exc.strerror or exc}") from exc
+    return path
