@@ -108,6 +108,6 @@ def write_tum(root: Path, stamps: np.ndarray, names: list[str], poses: np.ndarra
     rows = ["# ground truth trajectory", "# timestamp tx ty tz qx qy qz qw"]
     for t, T in zip(stamps, poses):
         q = Rotation.from_matrix(T[:3, :3]).as_quat()  # x, y, z, w: TUM's order
-        rows.append(" ".join(f"{x:.9f}" for x in (t + 0.004, *T[:3, 3], *q)))
+        rows.append(" ".join(f"{x:.15f}" for x in (t + 0.004, *T[:3, 3], *q)))
         rows.append(" ".join(f"{x:.9f}" for x in (t + 0.017, 99.0, 99.0, 99.0, 0.0, 0.0, 0.0, 1.0)))
     (root / "groundtruth.txt").write_text("\n".join(rows) + "\n")

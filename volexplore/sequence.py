@@ -80,17 +80,18 @@ def read_log(path: Path) -> list[np.ndarray]:
                          "and four matrix rows per pose)")
     poses = []
     for p in range(len(lines) // 5):
+        line = lines[5 * p][0]  # the pose's 'id id frame' line
         rows = lines[5 * p + 1: 5 * p + 5]
         try:
             M = np.array([[float(x) for x in row] for _, row in rows])
         except ValueError:
-            raise InputError(f"{path} line {rows[0][0]}: pose {p} has a non-numeric entry") from None
+            raise InputError(f"{path} line {line}: pose {p} has a non-numeric entry") from None
         if M.shape != (4, 4):
-            raise InputError(f"{path} line {rows[0][0]}: pose {p} is not four rows of four numbers")
+            raise InputError(f"{path} line {line}: pose {p} is not four rows of four numbers")
         try:
             poses.append(check_pose(M, f"pose {p}"))
         except InputError as exc:
-            raise InputError(f"{path} line {rows[0][0]}: {exc}") from None
+            raise InputError(f"{path} line {line}: {exc}") from None
     return poses
 
 
