@@ -46,11 +46,11 @@ def demo_camera(width: int = 160, height: int = 120) -> PinholeCamera:
 
 def demo_poses(num_frames: int) -> np.ndarray:
     """World-from-camera poses: half a turn on a 0.6 m circle about the room's centre, 1.3 m up,
-    looking outwards and slightly down."""
+    looking outwards and 30 degrees down."""
     poses = []
     for i in range(num_frames):
         a = -0.3 + math.pi * 1.6 * i / max(1, num_frames - 1)
-        poses.append(look_pose(2.0 + 0.6 * math.cos(a), 1.5 + 0.6 * math.sin(a), 1.3, a, math.radians(20.0)))
+        poses.append(look_pose(2.0 + 0.6 * math.cos(a), 1.5 + 0.6 * math.sin(a), 1.3, a, math.radians(30.0)))
     return np.stack(poses)
 
 

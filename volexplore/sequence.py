@@ -276,7 +276,7 @@ def map_sequence(root: Path, *, K: np.ndarray, size: tuple[int, int] | None, int
     seq = read_sequence(root)
     scale = seq.depth_scale if depth_scale is None else depth_scale
     frames = seq.frames[::every]
-    mesh_every = mesh_every or max(1, len(frames) // 10)
+    mesh_every = mesh_every or max(1, round(len(frames) / 4))  # the mesh is logged 4 times (0.1-2 MB each)
     t0 = time.perf_counter()
     integrate_s = 0.0
     positions = []
