@@ -199,3 +199,17 @@ def test_tum_associations_and_skipped_frames(sequences, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "note: 1 frames of associations.txt have no ground-truth pose within 0.02 s: skipped" in text
     assert json.loads(out.read_text())["fused"] == FRAMES
+
+
+def test_the_log_reader_agrees_with_open3ds_own(sequences):
+    """Open3D's read_pinhole_camera_trajectory turns the .log's world-from-camera matrices into
+    camera-from-world extrinsics: the inverses of the poses this reader returns."""
+    from volexplore.sequence import read_log
+
+    root, info = sequences["open3d"]
+    poses = read_log(root / "trajectory.log")
+    np.testing.assert_allclose(np.array(poses), info["poses"], atol=1e-15)
+    trajectory = o3d.io.read_pinhole_camera_trajectory(str(root / "trajectory.log"))
+    assert len(trajectory.parameters) == FRAMES
+    for T, params in zip(poses, trajectory.parameters):
+        np.testing.assert_allclose(params.extrinsic @ T, np.eye(4), atol=1e-12)
