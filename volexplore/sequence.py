@@ -69,12 +69,19 @@ def _rel(path: Path, root: Path) -> str:
         return str(path)
 
 
+def _data_lines(path: Path) -> list[tuple[int, list[str]]]:
+    """``(line number, fields)`` of the non-empty lines of a text file that are not ``#`` comments."""
+    try:
+        text = Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read ({exc})") from None
+    rows = [(n, line.split()) for n, line in enumerate(text.splitlines(), 1)]
+    return [(n, fields) for n, fields in rows if fields and not fields[0].startswith("#")]
+
+
 def read_log(path: Path) -> list[np.ndarray]:
     """World-from-camera poses of an Open3D / Redwood ``.log`` trajectory, checked rigid."""
-    try:
-        lines = [(n + 1, line.split()) for n, line in enumerate(Path(path).read_text().splitlines()) if line.strip()]
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read the trajectory ({exc})") from None
+    lines = _data_lines(path)
     if len(lines) % 5:
         raise InputError(f"{path}: {len(lines)} non-empty lines, not a multiple of 5 (a 'id id frame' line "
                          "and four matrix rows per pose)")
@@ -98,14 +105,7 @@ def read_log(path: Path) -> list[np.ndarray]:
 def read_tum_list(path: Path) -> list[tuple[float, str]]:
     """``(timestamp, depth file)`` of a TUM ``depth.txt`` or ``associations.txt``."""
     out = []
-    try:
-        text = Path(path).read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read ({exc})") from None
-    for n, line in enumerate(text.splitlines(), 1):
-        fields = line.split()
-        if not fields or fields[0].startswith("#"):
-            continue
+    for n, fields in _data_lines(path):
         if len(fields) == 2:
             pair = fields
         elif len(fields) == 4:
@@ -132,14 +132,7 @@ def read_tum_groundtruth(path: Path) -> tuple[np.ndarray, np.ndarray]:
     from scipy.spatial.transform import Rotation
 
     stamps, poses = [], []
-    try:
-        text = Path(path).read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read ({exc})") from None
-    for n, line in enumerate(text.splitlines(), 1):
-        fields = line.split()
-        if not fields or fields[0].startswith("#"):
-            continue
+    for n, fields in _data_lines(path):
         try:
             vals = np.array([float(x) for x in fields])
         except ValueError:
