@@ -117,6 +117,19 @@ def test_variance_mesh_vertices_interpolate_their_edge_voxels_and_the_ply_keeps_
     assert len(legacy.triangles) == len(plain.triangles) and legacy.has_vertex_colors()
 
 
+def test_an_empty_map_gives_empty_outputs(tmp_path):
+    tsdf = vx.GaussianTSDF(VOXEL)
+    mesh = tsdf.extract_variance_mesh()
+    assert len(mesh.vertex.positions) == 0 and len(mesh.vertex["variance"]) == 0
+    back = o3d.io.read_triangle_mesh(str(write_variance_ply(tmp_path / "empty.ply", mesh)))
+    assert len(back.vertices) == 0 and len(back.triangles) == 0
+    dist, var, valid = tsdf.signed_distance(np.zeros((2, 3)))
+    assert np.isnan(dist).all() and np.isnan(var).all() and not valid.any()
+    assert len(tsdf.signed_distance(np.zeros((0, 3)))[0]) == 0
+    for which in ("tsdf", "free", "frontier"):
+        assert len(tsdf.point_cloud(which).point.positions) == 0
+
+
 def test_voxel_point_clouds_of_each_state():
     cam = camera()
     tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.2)

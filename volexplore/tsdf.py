@@ -633,9 +633,9 @@ class GaussianTSDF:
         state[found] = state_buf[flat[found]]
         is_tsdf = (state == VoxelState.TSDF).reshape(-1, 8)
         flat = flat.reshape(-1, 8)
-        mean = np.where(is_tsdf, mean_buf[flat], np.nan) if len(flat) else np.zeros((0, 8))
+        mean = np.where(is_tsdf, mean_buf[flat], np.nan)
         with np.errstate(divide="ignore"):
-            variance = np.where(is_tsdf, 1.0 / prec_buf[flat].astype(np.float64), np.nan) if len(flat) else mean
+            variance = np.where(is_tsdf, 1.0 / prec_buf[flat].astype(np.float64), np.nan)
         return weights, mean, variance, is_tsdf
 
     def signed_distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -687,8 +687,12 @@ class GaussianTSDF:
         from .recorder import VARIANCE_LUT
 
         legacy = self.extract_mesh()
-        mesh = o3d.t.geometry.TriangleMesh.from_legacy(legacy)
         vertices = np.asarray(legacy.vertices)
+        if len(vertices) == 0:  # from_legacy would leave out the (empty) positions and indices
+            mesh = o3d.t.geometry.TriangleMesh(o3c.Tensor(np.zeros((0, 3), np.float32)),
+                                               o3c.Tensor(np.zeros((0, 3), np.int32)))
+        else:
+            mesh = o3d.t.geometry.TriangleMesh.from_legacy(legacy)
         variance = self.interpolated_variance(vertices) if len(vertices) else np.zeros(0)
         logv = np.log10(variance) if len(variance) else variance
         if log_range is None:
