@@ -61,9 +61,9 @@ def cmd_map_sequence(args) -> int:
 
     from .open3d_interface import check_intrinsic
     from .recorder import Recorder
-    from .runner import check_writable, write_json
+    from .runner import check_writable, write_outputs
     from .sequence import map_sequence, read_intrinsic
-    from .tsdf import GaussianTSDF, write_variance_ply
+    from .tsdf import GaussianTSDF, map_file_path, write_variance_ply
 
     root = Path(args.scene)
     for name in ("views", "seed", "config"):
@@ -117,13 +117,20 @@ def cmd_map_sequence(args) -> int:
     print(f"  mesh: {summary['mesh_vertices']} vertices, {summary['mesh_triangles']} triangles"
           + (f"; vertex standard deviation {pct[1]:.2f} mm median ({pct[0]:.2f}-{pct[2]:.2f} mm, 5-95%)"
              if pct else ""))
+    # As the other commands do: the summary first, then each output on its own (one failing
+    # does not lose the others; the exit status is then 1).
+    outputs = []
     if args.save_mesh:
-        print(f"  mesh (colour and scalar: variance) written to {write_variance_ply(args.save_mesh, mesh)}")
+        summary["mesh_file"] = str(args.save_mesh)
+        outputs.append(("mesh file", args.save_mesh, lambda: write_variance_ply(args.save_mesh, mesh)))
     if args.save_map:
-        print(f"  map written to {tsdf.save(args.save_map)}")
-    if args.summary:
-        write_json(args.summary, summary)
-        print(f"  summary written to {args.summary}")
+        summary["map_file"] = str(map_file_path(args.save_map))
+        outputs.append(("map file", args.save_map, lambda: tsdf.save(args.save_map)))
+    errors = write_outputs(summary, args.summary, outputs)
+    for what, path in (("summary", args.summary), ("mesh (colour and scalar: variance)", args.save_mesh),
+                       ("map", summary.get("map_file"))):
+        if path and str(path) not in errors:
+            print(f"  {what} written to {path}")
     if recorder is not None and recorder.enabled:
         print(f"  recording written to {args.record}")
-    return 0
+    return 1 if errors else 0
