@@ -149,6 +149,11 @@ def test_bad_sequences_are_one_line_errors_naming_the_file(sequences, tmp_path, 
                          o3d.t.geometry.Image(o3d.core.Tensor(np.zeros((60, 80), np.uint16))))
     err = run_error(capsys, ["map", str(root)] + intr)
     assert "000004.png: 80x60 depth image, but the intrinsics of" in err and "camera.json are for 160x120" in err
+    K = info["intrinsic"]
+    flags = ["--fx", str(K[0, 0]), "--fy", str(K[1, 1]), "--cx", str(K[0, 2]), "--cy", str(K[1, 2]), "--quiet"]
+    err = run_error(capsys, ["map", str(root)] + flags)
+    assert "000004.png: 80x60 depth image, but the intrinsics given" in err
+    assert "and the first frame open3d/depth/000000.png are for 160x120" in err
     # The PrimeSense defaults (cx = 319.5) do not fit 160 x 120 images.
     err = run_error(capsys, ["map", str(root), "--quiet"])
     assert "000000.png: 160x120 depth image, but the principal point (319.5, 239.5)" in err and "PrimeSense" in err
@@ -182,6 +187,7 @@ def test_bad_sequences_are_one_line_errors_naming_the_file(sequences, tmp_path, 
     assert "--noise must be" in run_error(capsys, ["map", str(root), "--noise", "-1"])
     assert "--fx, --every apply only when SCENE is a sequence folder" in \
         run_error(capsys, ["map", "office", "--fx", "500", "--every", "2"])
+    assert "--views applies to scenes, not to the sequence folder" in run_error(capsys, ["map", str(root), "--views", "3"])
 
 
 def test_tum_associations_and_skipped_frames(sequences, tmp_path, capsys):

@@ -276,6 +276,9 @@ def map_sequence(root: Path, *, K: np.ndarray, size: tuple[int, int] | None, int
     for n, frame in enumerate(tqdm(frames, desc="fusing", unit="frame", disable=not progress, leave=False)):
         depth = read_depth_png(frame.path)
         _check_frame(frame.path, depth, size, K, intrinsic_source)
+        if size is None:  # intrinsics without an image size: every frame has the first one's
+            size = (depth.shape[1], depth.shape[0])
+            intrinsic_source = f"{intrinsic_source} and the first frame {_rel(frame.path, root)}"
         t = time.perf_counter()
         # integrate() in Open3D's form takes the camera-from-world extrinsic.
         tsdf.integrate(depth, K, rigid_inverse(frame.T_world_camera), scale, depth_max)

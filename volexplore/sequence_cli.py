@@ -66,9 +66,10 @@ def cmd_map_sequence(args) -> int:
     from .tsdf import GaussianTSDF, map_file_path, write_variance_ply
 
     root = Path(args.scene)
-    for name in ("views", "seed", "config"):
-        if getattr(args, name, None) not in (None, 24):
-            raise InputError(f"--{name} applies to built-in scenes, not to the sequence folder {root}")
+    for flag, value, default in (("--views", args.views, 24), ("--seed", args.seed, None),
+                                 ("--config", args.config, None)):
+        if value != default:
+            raise InputError(f"{flag} applies to scenes, not to the sequence folder {root}")
     flags = [n for n in PRIMESENSE if getattr(args, n) is not None]
     if args.intrinsic is not None:
         if flags:
