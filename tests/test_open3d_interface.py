@@ -102,8 +102,10 @@ def test_the_same_frames_both_ways_give_identical_maps(form):
     assert len(a[0]) == len(b[0]) and ours.num_tsdf_cells > 1000
     np.testing.assert_array_equal(a[0], b[0])
     np.testing.assert_array_equal(a[3], b[3])
-    np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-6, equal_nan=True)
-    np.testing.assert_allclose(a[2], b[2], rtol=1e-5, equal_nan=True)
+    # Bit for bit: the conversion is exact (R^T of R^T is R; the translation's rounding of the
+    # rigid inverse does not reach float32 voxel values here).
+    np.testing.assert_array_equal(a[1], b[1])
+    np.testing.assert_array_equal(a[2], b[2])
 
 
 def test_surface_agrees_with_open3d_native_integration_on_noise_free_frames():
