@@ -104,6 +104,16 @@ def test_every_and_the_intrinsic_flags(sequences, tmp_path, capsys):
     assert (m.voxel_size, m.trunc_pos, m.trunc_neg, m.depth_min, m.noise_coeff) == (0.05, 0.15, 0.07, 0.9, 3e-3)
     centres, *_ = m.voxels(VoxelState.TSDF)
     assert len(centres) > 0
+    # A depth-independent noise: every voxel in front of a surface (no taper) has a variance of
+    # at least (alpha-weighted) 0.02^2 / frames and at most 0.02^2, whatever its depth (eq. 7,
+    # 10 with lambda = 0.02; the Kinect model gives 1.4e-3 z^2 instead).
+    assert main(["map", str(root), "--intrinsic", str(info["intrinsic_path"]), "--noise", "constant:0.02",
+                 "--save-map", str(tmp_path / "m3.npz"), "--quiet"]) == 0
+    m = vx.GaussianTSDF.load(tmp_path / "m3.npz")
+    assert (m.noise_model, m.noise_coeff) == ("constant", 0.02)
+    _, mean, var, _ = m.voxels(VoxelState.TSDF)
+    var = var[mean >= 0.0]
+    assert var.max() <= 0.02 ** 2 * (1 + 1e-5) and var.min() >= 0.25 * 0.02 ** 2 / FRAMES * (1 - 1e-5)
 
 
 def copy_sequence(sequences, layout, tmp_path):

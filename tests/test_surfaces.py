@@ -12,7 +12,7 @@ from volexplore import _kernels as K
 from volexplore.mapping import map_views, scripted_views
 from volexplore.robot import T_BODY_CAMERA
 from volexplore.scene import furnished_room
-from volexplore.tsdf import _sensor_params
+from volexplore.tsdf import sensor_params
 
 VOXEL = 0.05
 
@@ -40,7 +40,7 @@ def test_incidence_factor_is_the_normal_dot_the_homogeneous_ray(normal):
     cam = vx.PinholeCamera.from_fov(64, 48, 58.0, min_range=0.1, max_range=50.0)
     scene, n = plane_scene(normal, -2.0)  # the camera at the origin looks along +z
     depth = scene.render_depth(cam, np.eye(4))
-    kind, params = _sensor_params(cam)
+    kind, params = sensor_params(cam)
     c = K.incidence_factors(kind, params, depth, VOXEL, 0.0, 0.0)
     rays = cam.ray_directions().reshape(cam.height, cam.width, 3)
     expected = np.abs(rays @ n)
@@ -57,7 +57,7 @@ def test_incidence_factor_of_the_row_sensor_and_its_floor():
     T = T_BODY_CAMERA.copy()  # body at the origin: the row looks along world +x, camera x = -world y
     scene, n = plane_scene((math.cos(math.radians(60)), math.sin(math.radians(60)), 0.0), 3.0)
     depth = scene.render_depth(row, T)
-    kind, params = _sensor_params(row)
+    kind, params = sensor_params(row)
     c = K.incidence_factors(kind, params, depth.reshape(1, -1), VOXEL, 0.0, 0.0)[0]
     n_cam = T[:3, :3].T @ n
     expected = np.abs(row.ray_directions() @ n_cam)

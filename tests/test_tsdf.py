@@ -51,6 +51,23 @@ def test_fronto_parallel_wall_variance_is_alpha_weighted_over_K():
     np.testing.assert_allclose(mean, r - pts[:, 2], atol=1e-6)
 
 
+def test_constant_noise_model_variance_does_not_grow_with_depth():
+    """noise_model = "constant": lambda = noise_coeff at every depth (eq. 5 without eq. 23):
+    K views of a wall give sigma^2 = (sum_k alpha_k^2) noise_coeff^2 / K at 1 m and at 4 m."""
+    cam = vx.PinholeCamera.from_fov(64, 48, 58.0, min_range=0.3, max_range=6.0, noise_coeff=0.01,
+                                    noise_model="constant")
+    for r, K in ((1.0, 3), (4.0, 3)):
+        tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+        for _ in range(K):
+            tsdf.integrate(wall(cam, r), cam, np.eye(4))
+        pts = column_points([r - 0.2, r - 0.1, r])
+        _, var, state = tsdf.query(pts)
+        assert np.all(state == VoxelState.TSDF)
+        np.testing.assert_allclose(var, bilinear_alpha_sq(cam, pts) * 0.01 ** 2 / K, rtol=1e-5)
+    with pytest.raises(InputError, match="noise_model"):
+        vx.PinholeCamera.from_fov(64, 48, 58.0, noise_model="gaussian")
+
+
 def test_row_sensor_wall_variance_between_half_and_one():
     row = vx.RowSensor(181, 90.0, min_range=0.3, max_range=6.0)
     T = T_BODY_CAMERA.copy()

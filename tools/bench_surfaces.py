@@ -50,7 +50,7 @@ def main() -> None:
         for label, q in rows:
             vals = [q.completeness_at[t] for t in sorted(q.completeness_at)]
             print(f"{name:<10} {seed:>4}  {label:<16} {q.accuracy_m * 1000:6.2f} mm  "
-                  + "  ".join(f"{v * 100:5.1f}%" for v in vals), flush=True)
+                  + "  ".join(f"{v * 100:6.2f}%" for v in vals), flush=True)
             if name == "furnished":
                 table.setdefault(label, []).append([q.accuracy_m * 1000] + [v * 100 for v in vals])
     if table:

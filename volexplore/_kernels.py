@@ -6,10 +6,13 @@ place through zero-copy numpy views.
 Sensor models are passed as a small float64 parameter vector so that one kernel
 serves both sensors:
 
-* ``PINHOLE``: ``(fx, fy, cx, cy, width, height)``; image coordinates are pixel
-  coordinates ``(u, v)``.
-* ``ROW``: ``(theta_0, dtheta, num_rays)``; the image coordinate ``u`` is the
+* ``PINHOLE``: ``(fx, fy, cx, cy, width, height, quadratic)``; image coordinates are
+  pixel coordinates ``(u, v)``.
+* ``ROW``: ``(theta_0, dtheta, num_rays, quadratic)``; the image coordinate ``u`` is the
   fractional ray index ``(atan2(x, z) - theta_0) / dtheta`` and ``v = 0``.
+
+``quadratic`` (the last entry) selects the depth noise model: 1 for eq. (23),
+``lambda(z^2) = noise_coeff * z^2``; 0 for a constant ``lambda = noise_coeff``.
 """
 
 from __future__ import annotations
@@ -85,23 +88,30 @@ def associate(kind, params, img, u, v, xc, zc, noise_coeff, depth_jump):
         t1 = math.tan(params[0] + (c0 + 1) * params[1])
         fu = min(max((xc / zc - t0) / (t1 - t0), 0.0), 1.0)
     # The neighbours, unrolled: (r0, c0), (r0, c0 + 1), then the row below (camera only).
+    quadratic = params[6] if kind == PINHOLE else params[3]
     acc = (0.0, 0.0, 0.0, np.inf, -np.inf, -1.0, 0.0, False)
-    acc = _neighbour(acc, img[r0, c0], (1.0 - fu) * (1.0 - fv), noise_coeff)
-    acc = _neighbour(acc, img[r0, c0 + 1], fu * (1.0 - fv), noise_coeff)
+    acc = _neighbour(acc, img[r0, c0], (1.0 - fu) * (1.0 - fv), noise_coeff, quadratic)
+    acc = _neighbour(acc, img[r0, c0 + 1], fu * (1.0 - fv), noise_coeff, quadratic)
     if kind == PINHOLE:
-        acc = _neighbour(acc, img[r0 + 1, c0], (1.0 - fu) * fv, noise_coeff)
-        acc = _neighbour(acc, img[r0 + 1, c0 + 1], fu * fv, noise_coeff)
+        acc = _neighbour(acc, img[r0 + 1, c0], (1.0 - fu) * fv, noise_coeff, quadratic)
+        acc = _neighbour(acc, img[r0 + 1, c0 + 1], fu * fv, noise_coeff, quadratic)
     wsum, zsum, wl2, dmin, dmax, best_w, best_d, far = acc
     if wsum <= 0.0:
         return (FAR_ONLY if far else NO_MEASUREMENT), 0.0, 0.0
     if dmax - dmin > depth_jump:
-        lam = noise_coeff * best_d * best_d
+        lam = noise_std(best_d, noise_coeff, quadratic)
         return MEASURED, best_d, lam * lam
     return MEASURED, zsum / wsum, wl2 / (wsum * wsum)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _neighbour(acc, d, wk, noise_coeff):
+def noise_std(d, noise_coeff, quadratic):
+    """lambda(z^2) of eq. (5): ``noise_coeff * z^2`` (eq. 23) or the constant ``noise_coeff``."""
+    return noise_coeff * d * d if quadratic > 0.0 else noise_coeff
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _neighbour(acc, d, wk, noise_coeff, quadratic):
     """Fold one neighbouring ray (depth ``d``, interpolation weight ``wk``) into the
     accumulators ``(wsum, zsum, wl2, dmin, dmax, best_w, best_d, far)`` of :func:`associate`."""
     wsum, zsum, wl2, dmin, dmax, best_w, best_d, far = acc
@@ -111,7 +121,7 @@ def _neighbour(acc, d, wk, noise_coeff):
         return wsum, zsum, wl2, dmin, dmax, best_w, best_d, True
     if d != d or d == -np.inf:
         return acc
-    lam = noise_coeff * d * d  # lambda(z^2), eq. (5), (23)
+    lam = noise_std(d, noise_coeff, quadratic)
     if wk > best_w:
         best_w = wk
         best_d = d
@@ -227,7 +237,7 @@ def _incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coef
     # A surface with incidence factor c changes z-depth by at most z / (c f) per pixel;
     # more than that (at the floor, plus three noise deviations of a difference) is a jump.
     slope = z0 / (max(floor, 0.05) * f)
-    noise = 4.25 * noise_coeff * z0 * z0
+    noise = 4.25 * noise_std(z0, noise_coeff, params[6] if kind == PINHOLE else params[3])
     ux, uy, uz, ok_u = _tangent(kind, params, depth2d, r, c, 0, 1, k, x0, y0, z0, slope, noise)
     if not ok_u:
         return 1.0

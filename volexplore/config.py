@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import ConfigError
-from .sensors import KINECT_NOISE_COEFF, PinholeCamera, RowSensor
+from .sensors import KINECT_NOISE_COEFF, NOISE_MODELS, PinholeCamera, RowSensor
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -39,12 +39,15 @@ class SensorConfig:
     min_range: float = 0.5  #: closest valid z-depth, m
     max_range: float = 4.5  #: farthest valid z-depth, m
     noise_coeff: float = KINECT_NOISE_COEFF  #: lambda(z^2) = noise_coeff * z^2 (eq. 23)
+    noise_model: str = "kinect"  #: "kinect" (eq. 23) or "constant" (lambda = noise_coeff metres)
     #: resolution factor of the sensor used for prediction; default: 0.05 for the camera
     #: (640 x 480 -> 32 x 24 rays: the band measurements do not depend on the ray count,
     #: only the predicted depth does), 0.125 for the row sensor (640 -> 80 rays)
     planning_scale: float | None = None
 
     def __post_init__(self) -> None:
+        if self.noise_model not in NOISE_MODELS:
+            raise ConfigError(f"sensor.noise_model must be one of {', '.join(NOISE_MODELS)}, got {self.noise_model!r}")
         if self.kind not in ("auto", "camera", "row"):
             raise ConfigError(f"sensor.kind must be 'auto', 'camera' or 'row', got {self.kind!r}")
         if self.planning_scale is not None and not 0.0 < self.planning_scale <= 1.0:
@@ -59,10 +62,11 @@ class SensorConfig:
     def build(self, two_d: bool = False) -> PinholeCamera | RowSensor:
         """The sensor used for mapping (``kind = "auto"`` picks by ``two_d``)."""
         if self.kind == "row" or (self.kind == "auto" and two_d):
-            return RowSensor(self.num_rays, self.hfov_deg, self.min_range, self.max_range, self.noise_coeff)
+            return RowSensor(self.num_rays, self.hfov_deg, self.min_range, self.max_range, self.noise_coeff,
+                             self.noise_model)
         return PinholeCamera.from_fov(self.width, self.height, self.hfov_deg, self.vfov_deg,
                                       min_range=self.min_range, max_range=self.max_range,
-                                      noise_coeff=self.noise_coeff)
+                                      noise_coeff=self.noise_coeff, noise_model=self.noise_model)
 
 
 @dataclass

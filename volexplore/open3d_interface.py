@@ -70,7 +70,7 @@ def check_intrinsic(intrinsic: Any, name: str = "intrinsic") -> np.ndarray:
 
 
 def camera_from_open3d(intrinsic: Any, width: int, height: int, *, depth_min: float, depth_max: float,
-                       noise_coeff: float) -> PinholeCamera:
+                       noise_coeff: float, noise_model: str = "kinect") -> PinholeCamera:
     """The :class:`PinholeCamera` that sees what Open3D's integration sees with ``intrinsic``:
     the principal point moves by half a pixel (Open3D's pixel centres are at ``u + 0.5``)."""
     K = check_intrinsic(intrinsic)
@@ -79,7 +79,8 @@ def camera_from_open3d(intrinsic: Any, width: int, height: int, *, depth_min: fl
                          f"{width}x{height} depth image: intrinsic and image size do not match")
     return PinholeCamera(int(width), int(height), float(K[0, 0]), float(K[1, 1]),
                          float(K[0, 2]) - 0.5, float(K[1, 2]) - 0.5,
-                         min_range=depth_min, max_range=depth_max, noise_coeff=noise_coeff)
+                         min_range=depth_min, max_range=depth_max, noise_coeff=noise_coeff,
+                         noise_model=noise_model)
 
 
 def open3d_intrinsic(camera: PinholeCamera) -> np.ndarray:

@@ -20,7 +20,7 @@ from . import _predict as P
 from .errors import InputError
 from .sensors import PinholeCamera, RowSensor, Sensor
 from ._kernels import PINHOLE
-from .tsdf import GaussianTSDF, MapView, _sensor_params
+from .tsdf import GaussianTSDF, MapView, sensor_params
 
 
 @dataclass
@@ -70,7 +70,7 @@ class MeasurementPredictor:
         self.hi = np.asarray(bounds[1], dtype=np.float64)
         self.chunk = chunk
         self.strict_clearance = bool(strict_clearance)
-        self.kind, self.params = _sensor_params(sensor)
+        self.kind, self.params = sensor_params(sensor)
         self.rays = np.ascontiguousarray(sensor.ray_directions().reshape(-1, 3), dtype=np.float64)
         # The box of blocks covering the bounds: the band measurements live there.
         res, vs = tsdf.block_resolution, tsdf.voxel_size
@@ -150,5 +150,5 @@ def planning_sensor(sensor: Sensor, scale: float) -> Sensor:
         return sensor.scaled(scale)
     if isinstance(sensor, RowSensor):
         return RowSensor(max(2, int(round(sensor.num_rays * scale))), sensor.hfov_deg, sensor.min_range,
-                         sensor.max_range, sensor.noise_coeff)
+                         sensor.max_range, sensor.noise_coeff, sensor.noise_model)
     raise InputError(f"unknown sensor type {type(sensor).__name__}")

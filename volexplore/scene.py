@@ -910,7 +910,7 @@ class Scene:
             depth[~valid] = np.nan
         if rng is not None:
             z = depth[valid].astype(np.float64)
-            noisy = z + rng.normal(0.0, 1.0, size=z.shape) * sensor_noise(z, sensor.noise_coeff)
+            noisy = z + rng.normal(0.0, 1.0, size=z.shape) * sensor_noise(z, sensor.noise_coeff, sensor.noise_model)
             depth[valid] = np.maximum(noisy, 0.0)
         return depth.reshape(n_pose, *shape)
 

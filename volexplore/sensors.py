@@ -24,9 +24,18 @@ from .errors import InputError, check_number
 KINECT_NOISE_COEFF = 1.425e-3
 
 
-def sensor_noise(depth: np.ndarray | float, noise_coeff: float = KINECT_NOISE_COEFF) -> np.ndarray:
-    """Standard deviation ``lambda(z^2) = noise_coeff * z^2`` of a depth reading (eq. 5, 23)."""
+#: Depth noise models: ``"kinect"``, ``lambda(z^2) = noise_coeff * z^2`` (eq. 23); ``"constant"``,
+#: ``lambda = noise_coeff`` metres at every depth.
+NOISE_MODELS = ("kinect", "constant")
+
+
+def sensor_noise(depth: np.ndarray | float, noise_coeff: float = KINECT_NOISE_COEFF,
+                 noise_model: str = "kinect") -> np.ndarray:
+    """Standard deviation ``lambda(z^2)`` of a depth reading (eq. 5): ``noise_coeff * z^2``
+    (eq. 23, ``"kinect"``) or ``noise_coeff`` (``"constant"``)."""
     depth = np.asarray(depth, dtype=np.float64)
+    if noise_model == "constant":
+        return np.full_like(depth, noise_coeff)
     return noise_coeff * depth * depth
 
 
@@ -37,9 +46,11 @@ def _check_ranges(min_range: float, max_range: float) -> None:
         raise InputError(f"max_range must be finite and > min_range ({min_range}), got {max_range!r}")
 
 
-def _check_noise(owner: str, noise_coeff: float) -> None:
+def _check_noise(owner: str, noise_coeff: float, noise_model: str) -> None:
     if not (math.isfinite(noise_coeff) and noise_coeff >= 0.0):
         raise InputError(f"{owner}.noise_coeff must be finite and >= 0, got {noise_coeff!r}")
+    if noise_model not in NOISE_MODELS:
+        raise InputError(f"{owner}.noise_model must be one of {', '.join(NOISE_MODELS)}, got {noise_model!r}")
 
 
 @dataclass(frozen=True)
@@ -60,6 +71,7 @@ class PinholeCamera:
     min_range: float = 0.5
     max_range: float = 4.5
     noise_coeff: float = KINECT_NOISE_COEFF
+    noise_model: str = "kinect"  #: see NOISE_MODELS
 
     def __post_init__(self) -> None:
         for name in ("width", "height"):
@@ -72,7 +84,7 @@ class PinholeCamera:
             if not math.isfinite(getattr(self, name)):
                 raise InputError(f"PinholeCamera.{name} must be finite, got {getattr(self, name)!r}")
         _check_ranges(self.min_range, self.max_range)
-        _check_noise("PinholeCamera", self.noise_coeff)
+        _check_noise("PinholeCamera", self.noise_coeff, self.noise_model)
 
     @classmethod
     def from_fov(
@@ -85,6 +97,7 @@ class PinholeCamera:
         min_range: float = 0.5,
         max_range: float = 4.5,
         noise_coeff: float = KINECT_NOISE_COEFF,
+        noise_model: str = "kinect",
     ) -> "PinholeCamera":
         """Camera with the principal point at the image centre and square pixels
         unless ``vfov_deg`` is given."""
@@ -100,7 +113,7 @@ class PinholeCamera:
                 raise InputError(f"vfov_deg must be < 180, got {vfov_deg!r}")
             fy = (height / 2.0) / math.tan(math.radians(vfov) / 2.0)
         return cls(int(width), int(height), fx, fy, (width - 1) / 2.0, (height - 1) / 2.0,
-                   min_range, max_range, noise_coeff)
+                   min_range, max_range, noise_coeff, noise_model)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -129,7 +142,7 @@ class PinholeCamera:
         sx, sy = width / self.width, height / self.height
         return PinholeCamera(width, height, self.fx * sx, self.fy * sy,
                              (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5,
-                             self.min_range, self.max_range, self.noise_coeff)
+                             self.min_range, self.max_range, self.noise_coeff, self.noise_model)
 
 
 @dataclass(frozen=True)
@@ -146,6 +159,7 @@ class RowSensor:
     min_range: float = 0.5
     max_range: float = 4.5
     noise_coeff: float = KINECT_NOISE_COEFF
+    noise_model: str = "kinect"  #: see NOISE_MODELS
 
     def __post_init__(self) -> None:
         if isinstance(self.num_rays, bool) or not isinstance(self.num_rays, (int, np.integer)) or self.num_rays < 2:
@@ -154,7 +168,7 @@ class RowSensor:
         if hfov >= 180.0:
             raise InputError(f"RowSensor.hfov_deg must be < 180, got {self.hfov_deg!r}")
         _check_ranges(self.min_range, self.max_range)
-        _check_noise("RowSensor", self.noise_coeff)
+        _check_noise("RowSensor", self.noise_coeff, self.noise_model)
 
     @property
     def shape(self) -> tuple[int]:

@@ -297,7 +297,7 @@ def map_sequence(root: Path, *, K: np.ndarray, size: tuple[int, int] | None, int
         "every": every, "notes": seq.notes, "intrinsic": K.tolist(), "intrinsic_source": intrinsic_source,
         "depth_scale": scale, "depth_min_m": tsdf.depth_min, "depth_max_m": depth_max,
         "voxel_size_m": tsdf.voxel_size, "trunc_pos_m": tsdf.trunc_pos, "trunc_neg_m": tsdf.trunc_neg,
-        "noise_coeff": tsdf.noise_coeff, "tsdf_cells": stats.tsdf_cells, "seen_cells": stats.seen_cells,
+        "noise_coeff": tsdf.noise_coeff, "noise_model": tsdf.noise_model, "tsdf_cells": stats.tsdf_cells, "seen_cells": stats.seen_cells,
         "entropy": stats.entropy, "blocks": tsdf.num_blocks, "memory_bytes": tsdf.memory_bytes,
         "mesh_vertices": int(len(mesh.vertex.positions)), "mesh_triangles": int(len(mesh.triangle.indices))
         if "indices" in mesh.triangle else 0,

@@ -12,17 +12,22 @@ from .errors import InputError
 PRIMESENSE = {"fx": 525.0, "fy": 525.0, "cx": 319.5, "cy": 239.5}
 
 
-def _parse_noise(text: str) -> float:
+#: ``--noise constant``: the standard deviation (m) when none is given (``constant:SIGMA``).
+CONSTANT_NOISE = 0.01
+
+
+def _parse_noise(text: str) -> tuple[float, str]:
+    """``--noise``: the eq. 23 coefficient, or ``constant[:SIGMA]`` (metres at every depth)."""
+    word, _, rest = text.strip().lower().partition(":")
+    model = "constant" if word == "constant" else "kinect"
+    number = (rest or str(CONSTANT_NOISE)) if model == "constant" else text
     try:
-        value = float(text)
+        value = float(number)
     except ValueError:
         value = math.nan
-    if text.strip().lower() == "constant":
-        raise InputError("--noise constant is not available: the integration kernels implement only the "
-                         "z^2 model of eq. 23; give its coefficient (default 1.425e-3)")
     if not (math.isfinite(value) and value > 0):
-        raise InputError(f"--noise must be the eq. 23 coefficient (a number > 0), got {text!r}")
-    return value
+        raise InputError(f"--noise must be the eq. 23 coefficient or constant[:SIGMA] (numbers > 0), got {text!r}")
+    return value, model
 
 
 SEQUENCE_FLAGS = ("intrinsic", "fx", "fy", "cx", "cy", "depth_scale", "depth_min", "depth_max", "voxel_size",
@@ -42,7 +47,8 @@ def add_sequence_arguments(p) -> None:
     g.add_argument("--voxel-size", type=float, default=None, help="voxel edge in metres (default 0.02)")
     g.add_argument("--trunc-pos", type=float, default=None, help="positive truncation in metres (default 4 voxels)")
     g.add_argument("--trunc-neg", type=float, default=None, help="negative truncation in metres (default 2 voxels)")
-    g.add_argument("--noise", default=None, help="eq. 23 depth noise coefficient (default 1.425e-3)")
+    g.add_argument("--noise", default=None, help="eq. 23 depth noise coefficient (default 1.425e-3), or "
+                   f"constant[:SIGMA] (a constant standard deviation, default {CONSTANT_NOISE} m)")
     g.add_argument("--every", type=int, default=None, help="fuse every N-th frame (default 1)")
     g.add_argument("--record", type=Path, default=None, help="write a Rerun recording (.rrd) of the fusion")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -91,9 +97,11 @@ def cmd_map_sequence(args) -> int:
     for path, what in ((args.save_mesh, "mesh file"), (args.save_map, "map file"), (args.summary, "summary file"),
                        (args.record, "recording")):
         check_writable(path, what)
+    noise_coeff, noise_model = (1.425e-3, "kinect") if args.noise is None else _parse_noise(args.noise)
+    noise = {"noise_coeff": noise_coeff, "noise_model": noise_model}
     tsdf = GaussianTSDF(voxel, trunc_pos=4 * voxel if args.trunc_pos is None else args.trunc_pos,
                         trunc_neg=args.trunc_neg, depth_min=0.0 if args.depth_min is None else args.depth_min,
-                        noise_coeff=1.425e-3 if args.noise is None else _parse_noise(args.noise))
+                        **noise)
     recorder = None
     if args.record is not None:
         recorder = Recorder(args.record, config={"command": "map", "sequence": str(root), **tsdf.config(),

@@ -36,7 +36,7 @@ from . import _kernels as K
 from ._predict import frontier_keys, unpack_voxel_keys
 from .errors import InputError, MapFileError, check_number
 from .se3 import check_pose
-from .sensors import KINECT_NOISE_COEFF, PinholeCamera, RowSensor, Sensor, check_depth
+from .sensors import KINECT_NOISE_COEFF, NOISE_MODELS, PinholeCamera, RowSensor, Sensor, check_depth
 
 o3c = o3d.core
 o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Warning)
@@ -61,14 +61,17 @@ class VoxelState(IntEnum):
     TSDF = 2
 
 
-def _sensor_params(sensor: Sensor) -> tuple[int, np.ndarray]:
+def sensor_params(sensor: Sensor) -> tuple[int, np.ndarray]:
+    """The sensor model as the kernels take it: its kind and parameter vector (see
+    :mod:`volexplore._kernels`), the noise model's flag last."""
+    quadratic = 1.0 if sensor.noise_model == "kinect" else 0.0
     if isinstance(sensor, PinholeCamera):
         return K.PINHOLE, np.array(
-            [sensor.fx, sensor.fy, sensor.cx, sensor.cy, sensor.width, sensor.height], dtype=np.float64
+            [sensor.fx, sensor.fy, sensor.cx, sensor.cy, sensor.width, sensor.height, quadratic], dtype=np.float64
         )
     if isinstance(sensor, RowSensor):
         angles = sensor.angles
-        return K.ROW, np.array([angles[0], angles[1] - angles[0], sensor.num_rays], dtype=np.float64)
+        return K.ROW, np.array([angles[0], angles[1] - angles[0], sensor.num_rays, quadratic], dtype=np.float64)
     raise InputError(f"sensor must be a PinholeCamera or RowSensor, got {type(sensor).__name__}")
 
 
@@ -121,16 +124,17 @@ class GaussianTSDF:
             perpendicular to the surface rather than the z-depth difference ``h`` of
             eq. (7), so that the negative band is ``trunc_neg`` thick at any incidence
             (:func:`volexplore._kernels.integrate_blocks`).  Along a grazing ray the band
-            reaches at most ``trunc_neg / incidence_floor``; default 0.25.
+            reaches at most ``trunc_neg / incidence_floor``; default 0.25 (four times ``trunc_neg``).
         block_resolution: voxels per block edge.
         slice_height: if given, the map is the paper's 2D slice: only the voxel
             layer containing this height is updated.
         initial_blocks: initial block capacity (the grid grows as needed).
         depth_min: minimum range (metres) of :meth:`integrate` in Open3D's form: closer
             readings say nothing (REP 117 ``-inf``); default 0 (Open3D has none).
-        noise_coeff: the depth noise model of :meth:`integrate` in Open3D's form,
-            ``sigma(z) = noise_coeff * z^2`` (eq. 5, 23); default the Kinect's 1.425e-3.
-            (The sensor form takes both from its sensor.)
+        noise_coeff, noise_model: the depth noise of :meth:`integrate` in Open3D's form:
+            ``sigma(z) = noise_coeff * z^2`` (``"kinect"``, eq. 5, 23; default coefficient the
+            Kinect's 1.425e-3) or ``sigma = noise_coeff`` metres (``"constant"``).
+            (The sensor form takes all three from its sensor.)
     """
 
     def __init__(
@@ -146,9 +150,13 @@ class GaussianTSDF:
         initial_blocks: int = 4096,
         depth_min: float = 0.0,
         noise_coeff: float = KINECT_NOISE_COEFF,
+        noise_model: str = "kinect",
     ) -> None:
         self.depth_min = check_number("depth_min", depth_min, strict=False)
         self.noise_coeff = check_number("noise_coeff", noise_coeff)
+        if noise_model not in NOISE_MODELS:
+            raise InputError(f"noise_model must be one of {', '.join(NOISE_MODELS)}, got {noise_model!r}")
+        self.noise_model = noise_model
         self.voxel_size = check_number("voxel_size", voxel_size)
         self.trunc_pos = check_number("trunc_pos", trunc_pos)
         self.trunc_neg = check_number("trunc_neg", 2.0 * self.voxel_size if trunc_neg is None else trunc_neg)
@@ -330,7 +338,7 @@ class GaussianTSDF:
         Open3D's pixel convention (centres at ``u + 0.5``); ``extrinsic``: 4x4 camera from world;
         each an ``open3d.core.Tensor`` or numpy array.  Readings beyond ``depth_max`` clear the
         space in front of them up to ``depth_max``; the minimum range and the noise model are
-        this map's ``depth_min`` and ``noise_coeff``.  The same frames through
+        this map's ``depth_min``, ``noise_coeff`` and ``noise_model``.  The same frames through
         ``integrate(depth_m, camera, T_world_camera)`` give the same map
         (:mod:`volexplore.open3d_interface` has the conversion table)."""
         from .open3d_interface import camera_from_open3d, depth_to_metres, world_from_camera
@@ -340,7 +348,7 @@ class GaussianTSDF:
             raise InputError(f"depth_max ({depth_max}) must be > the map's depth_min ({self.depth_min})")
         metres = depth_to_metres(depth, depth_scale, self.depth_min, depth_max)
         camera = camera_from_open3d(intrinsic, metres.shape[1], metres.shape[0], depth_min=self.depth_min,
-                                    depth_max=depth_max, noise_coeff=self.noise_coeff)
+                                    depth_max=depth_max, noise_coeff=self.noise_coeff, noise_model=self.noise_model)
         T_world_camera = world_from_camera(extrinsic)  # Open3D's extrinsic is camera from world
         self._integrate_sensor(metres, camera, T_world_camera)
 
@@ -353,7 +361,7 @@ class GaussianTSDF:
         maximum range, as seen free; ``-inf`` ("closer than the minimum range")
         and NaN say nothing.
         """
-        kind, params = _sensor_params(sensor)
+        kind, params = sensor_params(sensor)
         depth = check_depth(depth, sensor)
         pose = check_pose(T_world_sensor, "T_world_sensor")
         if sensor.noise_coeff <= 0.0:
@@ -549,21 +557,30 @@ class GaussianTSDF:
             return o3d.geometry.TriangleMesh()  # nothing behind a surface: no zero crossing anywhere
         # Marching cubes reads the mean where the weight (precision) is positive.  A voxel
         # seen free lies beyond the positive truncation of every surface seen through it;
-        # next to a voxel v less than 1.5 voxels behind a surface (mean mu_v) it takes part,
-        # so that the surface between the two is closed too (the face of a door jamb or of
-        # a thin pole, whose front voxels the rays past its edge saw free).  Its value puts
-        # the crossing |mu_v| from v: voxel - |mu_v| (averaged over its neighbours v).  The
-        # map keeps no value there: the buffers are restored before returning.
+        # next to a voxel v less than a voxel behind a surface (mean mu_v) it takes part, so
+        # that the surface between the two is closed too (the face of a door jamb or of a
+        # thin pole, whose front voxels the rays past its edge saw free).  Its value puts the
+        # crossing |mu_v| from v: voxel - |mu_v| (averaged over its neighbours v).  The map
+        # keeps no value there: the buffers are restored before returning.
         vs = self.voxel_size
-        near = (mean <= 0.0) & (mean > -1.5 * vs)
+        near = (mean <= 0.0) & (mean > -vs)
         behind = np.round(centres[near] / vs).astype(np.int64)
         steps = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
-        flat, found = self._flat_indices((behind[:, None, :] + steps[None]).reshape(-1, 3))
         mu = np.repeat(mean[near], len(steps))
+        front, found = self._flat_indices((behind[:, None, :] + steps[None]).reshape(-1, 3))
+        back, back_found = self._flat_indices((behind[:, None, :] - steps[None]).reshape(-1, 3))
         mean_buf, prec_buf, state_buf = self._buffers()
-        is_free = found & (state_buf[flat] == VoxelState.SEEN_FREE)
-        free, pair = np.unique(flat[is_free], return_inverse=True)
-        value = np.bincount(pair, weights=vs + mu[is_free]) / np.bincount(pair)
+        # Only on the side the surface faces: the voxel opposite is deeper behind it (a smaller
+        # mean) or unseen.  Seen free on both sides, the voxel is inside a thin object only if
+        # it is less than half a voxel behind its surface; deeper, it is the shadow that the
+        # negative band casts behind a thin object into free space.
+        back_state = np.where(back_found, state_buf[back], VoxelState.UNKNOWN)
+        facing = ((back_state == VoxelState.UNKNOWN) | ((back_state == VoxelState.TSDF) & (mean_buf[back] < mu))
+                  | ((back_state == VoxelState.SEEN_FREE) & (mu > -0.75 * vs)))
+        is_free = found & (state_buf[front] == VoxelState.SEEN_FREE) & facing
+        free, pair = np.unique(front[is_free], return_inverse=True)
+        value = np.bincount(pair, weights=vs + mu[is_free], minlength=len(free)) / np.maximum(
+            np.bincount(pair, minlength=len(free)), 1)
         mean_buf[free] = np.maximum(value, 0.1 * vs)
         prec_buf[free] = np.finfo(np.float32).tiny
         try:
@@ -633,7 +650,7 @@ class GaussianTSDF:
             "voxel_size": self.voxel_size, "trunc_pos": self.trunc_pos, "trunc_neg": self.trunc_neg,
             "taper_eps": self.taper_eps, "depth_jump": self.depth_jump, "incidence_floor": self.incidence_floor,
             "block_resolution": self.block_resolution, "slice_height": self.slice_height,
-            "depth_min": self.depth_min, "noise_coeff": self.noise_coeff,
+            "depth_min": self.depth_min, "noise_coeff": self.noise_coeff, "noise_model": self.noise_model,
         }
 
     @classmethod
