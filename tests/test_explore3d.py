@@ -74,6 +74,21 @@ def test_short_3d_exploration_of_a_mesh_file(tmp_path, given):
         assert abs(start[0, 3] - 1.5) < 0.2 and abs(start[1, 3] - 1.2) < 0.2
 
 
+def test_short_3d_exploration_of_a_furnished_room_off_the_voxel_planes(tmp_path):
+    """The generated furnished room (floor at z = 0.19 m, a 0.7 m door, a thin pole, no
+    ceiling), bounds and start derived: the robot looks around, moves, keeps its radius from
+    every surface (ground truth), and the map's surface is accurate."""
+    config = tmp_path / "run.toml"
+    config.write_text(SMALL)
+    summary = tmp_path / "run.json"
+    assert main(["explore", "furnished", "--config", str(config), "--steps", "45", "--summary", str(summary),
+                 "--record", str(tmp_path / "run.rrd"), "--quiet"]) == 0
+    data = json.loads(summary.read_text())
+    assert data["look_around_steps"] <= 32 and data["path_length_m"] > 0.5
+    assert data["min_clearance_m"] >= 0.2
+    assert 0 < data["accuracy_m"] < 0.01 and data["completeness"] > 0.3
+
+
 @pytest.mark.slow
 def test_default_office_run_meets_the_quality_targets(tmp_path):
     """The README's main command: the default office run (about 10 minutes)."""

@@ -42,6 +42,8 @@ def test_every_combination_of_output_flags(mode, tmp_path):
         if summary:
             data = json.loads((out / "run.json").read_text())
             assert data["mode"] == mode and data["steps"] == 2 and "output_errors" not in data
+            # Ground truth: the clearance kept (3D: the radius; 2D: the radius less half a voxel).
+            assert data["min_clearance_m"] >= (0.2 - 0.025 if mode == "2d" else 0.2)
             assert data.get("map_file") == (str(out / "map.npz") if save_map else None)
         if save_map:
             loaded = vx.GaussianTSDF.load(out / "map.npz")
