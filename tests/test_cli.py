@@ -84,6 +84,9 @@ def test_bad_inputs_are_clear_errors(tmp_path, capsys):
     assert "run.rrd" in capsys.readouterr().err
     assert main(["explore", str(tmp_path / "nope.ply"), "--quiet"]) == 2
     assert "nope.ply" in capsys.readouterr().err
+    # Command-line overrides go through the same validation as a file's values.
+    assert main(["explore", "circles", "--steps", "0", "--quiet"]) == 2
+    assert "explore.max_steps must be >= 1" in capsys.readouterr().err
 
 
 def test_interrupted_run_leaves_a_complete_recording(tmp_path):

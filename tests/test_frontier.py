@@ -51,15 +51,20 @@ def test_navigator_turns_the_robot_towards_the_frontier_behind_it():
     assert nav.first_step(plan, frontiers) is None
 
 
-def test_explorer_calls_a_map_that_stopped_growing_stalled():
-    from types import SimpleNamespace
+def test_agent_calls_a_map_that_stopped_growing_stalled():
+    import numpy as np
 
+    from volexplore.agent import Agent
     from volexplore.config import Config
-    from volexplore.explorer import ExplorationResult, Explorer
+    from volexplore.sensors import build_sensor
 
-    ex = Explorer(vx.Scene.load("circles"), Config())
-    f = ex.config.frontier
-    growing = ExplorationResult(steps=[SimpleNamespace(seen_cells=1000 + 100 * k) for k in range(f.stall_steps + 1)])
-    flat = ExplorationResult(steps=[SimpleNamespace(seen_cells=100_000 + k) for k in range(f.stall_steps + 1)])
-    short = ExplorationResult(steps=flat.steps[: f.stall_steps])
-    assert not ex._stalled(growing) and ex._stalled(flat) and not ex._stalled(short)
+    config = Config()
+    agent = Agent(config, build_sensor(config.sensor, planar=True), (np.zeros(3), np.full(3, 10.0)), planar=True,
+                  slice_height=0.5)
+    f = config.frontier
+    agent.seen_cells = [1000 + 100 * k for k in range(f.stall_steps + 1)]  # growing
+    assert not agent.stalled()
+    agent.seen_cells = [100_000 + k for k in range(f.stall_steps + 1)]  # flat
+    assert agent.stalled()
+    agent.seen_cells = agent.seen_cells[: f.stall_steps]  # too short to tell
+    assert not agent.stalled()

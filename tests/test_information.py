@@ -5,7 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from volexplore import _predict as P
+from volexplore.kernels import prediction as P
+from volexplore.kernels.voxels import voxel_key
 from volexplore.information import (gaussian_entropy, path_information, posterior_variance,
                                     step_information)
 
@@ -105,7 +106,7 @@ def test_accumulator_cells_are_one_per_voxel_across_many_blocks():
     rng = np.random.default_rng(5)
     vox = rng.integers(-400, 400, size=(20000, 3))
     vox = np.concatenate([vox, vox[rng.integers(0, len(vox), 5000)]])  # repeats
-    keys = np.array([P.voxel_key(*v) for v in vox], dtype=np.int64)
+    keys = np.array([voxel_key(*v) for v in vox], dtype=np.int64)
     cell = P._accumulator_cells(keys, 8)
     _, key_id = np.unique(keys, return_inverse=True)
     _, cell_id = np.unique(cell, return_inverse=True)

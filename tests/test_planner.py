@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 
 import volexplore as vx
-from volexplore import _predict as P
+from volexplore.kernels import prediction as P
+from volexplore.kernels.voxels import unpack_voxel_keys
 from volexplore.config import Config
 from volexplore.explorer import Explorer
+from volexplore.world import World
 from volexplore.planner import PlannerConfig, TreePlanner
 from volexplore.predictor import MeasurementPredictor
 from volexplore.robot import T_BODY_CAMERA, differential_drive_primitives
@@ -68,7 +70,7 @@ def test_predicted_variance_update_eq14_for_mapped_voxels():
 
 def voxel_centres(keys):
     """Unpack the predictor's int64 voxel keys (21 bits per axis, offset 2^20)."""
-    return P.unpack_voxel_keys(keys) * VOXEL
+    return unpack_voxel_keys(keys) * VOXEL
 
 
 def test_frontier_is_predicted_with_the_pseudo_prior():
@@ -124,7 +126,7 @@ def explorer_after(seed, sensing_steps):
     scene = vx.Scene.load("circles", seed=seed)
     cfg = Config(seed=seed)
     cfg.explore.max_steps = sensing_steps
-    ex = Explorer(scene, cfg)
+    ex = Explorer(World(scene, cfg.seed), cfg)
     ex.run()
     return ex
 
@@ -138,7 +140,7 @@ def test_branch_and_bound_returns_the_exhaustive_best_first_step(seed):
     for bnb in (False, True):
         cfg = PlannerConfig(horizon=3 + int(rng.integers(0, 2)) if bnb is False else results[0][3],
                             branch_and_bound=bnb)
-        planner = TreePlanner(cfg, ex.planner.primitives, ex.predictor, T_BODY_CAMERA, 0.2, planar=True)
+        planner = TreePlanner(cfg, ex.agent.planner.primitives, ex.agent.predictor, T_BODY_CAMERA, 0.2, planar=True)
         plan = planner.plan(pose)
         results.append((plan.first_step, plan.best_value, plan.visited, cfg.horizon, plan.num_nodes))
     (first_ex, value_ex, visited_ex, _, n_ex), (first_bb, value_bb, visited_bb, _, n_bb) = results
@@ -150,10 +152,10 @@ def test_branch_and_bound_returns_the_exhaustive_best_first_step(seed):
 
 def test_horizon_extends_while_information_is_below_info_min():
     ex = explorer_after(0, 3)
-    prims = ex.planner.primitives
-    low = TreePlanner(PlannerConfig(horizon=1, max_horizon=4, info_min=1e12), prims, ex.predictor,
+    prims = ex.agent.planner.primitives
+    low = TreePlanner(PlannerConfig(horizon=1, max_horizon=4, info_min=1e12), prims, ex.agent.predictor,
                       T_BODY_CAMERA, 0.2, planar=True).plan(ex.T_world_body)
-    high = TreePlanner(PlannerConfig(horizon=1, max_horizon=4, info_min=0.0), prims, ex.predictor,
+    high = TreePlanner(PlannerConfig(horizon=1, max_horizon=4, info_min=0.0), prims, ex.agent.predictor,
                        T_BODY_CAMERA, 0.2, planar=True).plan(ex.T_world_body)
     assert high.horizon == 1 and low.horizon == 4
     assert low.num_nodes > high.num_nodes
@@ -161,8 +163,8 @@ def test_horizon_extends_while_information_is_below_info_min():
 
 def test_overlap_pruning_keeps_one_node_per_pose_cell():
     ex = explorer_after(1, 6)
-    plan = ex.planner.plan(ex.T_world_body)
-    keys = ex.planner._pose_keys(plan.node_poses)
+    plan = ex.agent.planner.plan(ex.T_world_body)
+    keys = ex.agent.planner._pose_keys(plan.node_poses)
     assert len(set(keys)) == len(keys)
 
 
@@ -238,16 +240,37 @@ def test_planning_never_reads_the_ground_truth(scene_name, monkeypatch):
     cfg = Config()
     cfg.explore.max_steps = 2
     cfg.sensor.width, cfg.sensor.height = 80, 60
-    ex = Explorer(scene, cfg)
+    ex = Explorer(World(scene, cfg.seed), cfg)
     ex.run()
     for name in ("render_depth", "render_depth_batch", "distance", "occupied", "sample_surface", "free_start"):
         def forbidden(*args, _name=name, **kwargs):
             raise AssertionError(f"Scene.{_name} called while planning")
         monkeypatch.setattr(Scene, name, forbidden)
     monkeypatch.setattr(scene, "raycasting_scene", None)
-    plan = ex.planner.plan(ex.T_world_body)
+    plan = ex.agent.planner.plan(ex.T_world_body)
     assert plan.num_nodes > 1
-    ex.predictor.predict(plan.node_poses[1:3] @ T_BODY_CAMERA)
-    navigator = FrontierNavigator(cfg.frontier, ex.predictor, cfg.robot.radius, ex.planner.primitives, ex.two_d)
-    navigator.first_step(plan, ex.tsdf.frontiers(*ex.bounds))
-    assert ex.predictor.known_free(ex.T_world_body[None, :3, 3], cfg.robot.radius, body=ex.T_world_body[:3, 3]).all()
+    ex.agent.predictor.predict(plan.node_poses[1:3] @ T_BODY_CAMERA)
+    navigator = FrontierNavigator(cfg.frontier, ex.agent.predictor, cfg.robot.radius, ex.agent.planner.primitives, ex.planar)
+    navigator.first_step(plan, ex.agent.tsdf.frontiers(*ex.bounds))
+    assert ex.agent.predictor.known_free(ex.T_world_body[None, :3, 3], cfg.robot.radius, body=ex.T_world_body[:3, 3]).all()
+
+
+def test_the_planner_is_chosen_by_its_kind():
+    """``[planner] kind`` picks the planner from the registry ("mi_tree" only, for now);
+    an unknown kind is a configuration error that names the known ones."""
+    from volexplore.config import config_from_dict
+    from volexplore.errors import ConfigError
+    from volexplore.planner import PLANNERS, build_planner
+    from volexplore.predictor import MeasurementPredictor
+    from volexplore.robot import build_primitives
+
+    cfg = config_from_dict({"planner": {"kind": "mi_tree"}})
+    tsdf = vx.GaussianTSDF(0.05, trunc_pos=0.3)
+    predictor = MeasurementPredictor(tsdf, vx.PinholeCamera.from_fov(32, 24, 58.0, 45.0), 1.0,
+                                     (np.zeros(3), np.ones(3)))
+    primitives = build_primitives(cfg.motion, planar=False)
+    assert sorted(PLANNERS) == ["mi_tree"]
+    planner = build_planner(cfg, predictor, primitives, planar=False)
+    assert isinstance(planner, TreePlanner) and planner.primitives == primitives
+    with pytest.raises(ConfigError, match="planner.kind must be one of mi_tree"):
+        build_planner(config_from_dict({"planner": {"kind": "nbv"}}), predictor, primitives, planar=False)

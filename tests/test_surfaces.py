@@ -1,5 +1,5 @@
 """Closed surfaces at any incidence (the normal-corrected distance of the Gaussian TSDF,
-see ``volexplore._kernels.integrate_blocks``), measured on generated furnished rooms whose
+see ``volexplore.kernels.integration.integrate_blocks``), measured on generated furnished rooms whose
 floors and tables lie off the voxel-centre planes and are seen at grazing angles."""
 
 import math
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import volexplore as vx
-from volexplore import _kernels as K
+from volexplore.kernels import integration as K
 from volexplore.mapping import map_views, scripted_views
 from volexplore.robot import T_BODY_CAMERA
 from volexplore.scene import furnished_room

@@ -334,7 +334,7 @@ def test_block_culling_changes_no_voxel(planar, monkeypatch):
     through (candidate blocks, their modes and per-block depth bounds).  Integrating
     with every block of the frustum's bounding box in full mode, without depth
     bounds, must give exactly the same map."""
-    from volexplore import _kernels as K
+    from volexplore.kernels import integration as K
     from volexplore.mapping import scripted_views
     from volexplore.se3 import se3_exp
 

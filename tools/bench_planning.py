@@ -18,15 +18,16 @@ import statistics
 import numpy as np
 
 import volexplore as vx
-from volexplore.cli import _scene_config
+from volexplore.cli import scene_config
+from volexplore.config import config_from_dict
 from volexplore.explorer import Explorer
+from volexplore.world import World
 
 
 def bench(name: str, warmup: int, steps: int) -> dict:
-    config = _scene_config(name, None)
-    config.explore.max_steps = warmup + steps
-    config.explore.patience = 10 ** 6
-    explorer = Explorer(vx.Scene.load(name), config)
+    config = config_from_dict({"explore": {"max_steps": warmup + steps, "patience": 10 ** 6}},
+                              base=scene_config(name, None))
+    explorer = Explorer(World(vx.Scene.load(name), config.seed), config)
     plans = []
 
     def on_step(rec, plan, depth):
@@ -36,13 +37,13 @@ def bench(name: str, warmup: int, steps: int) -> dict:
     explorer.run(on_step)
     return {
         "scene": name,
-        "mode": "2D" if explorer.two_d else "3D",
+        "mode": "2D" if explorer.planar else "3D",
         "steps": len(plans),
         "median_plan_ms": 1000 * statistics.median(p.plan_time_s for p in plans),
         "median_nodes": statistics.median(p.num_nodes for p in plans),
         "median_horizon": statistics.median(p.horizon for p in plans),
         "meas_per_s": sum(p.num_measurements for p in plans) / sum(p.predict_time_s for p in plans),
-        "sensor": f"{explorer.predictor.rays.shape[0]} rays",
+        "sensor": f"{explorer.agent.predictor.rays.shape[0]} rays",
     }
 
 

@@ -15,23 +15,23 @@ from .errors import VolexploreError
 
 def cmd_map(args: argparse.Namespace) -> int:
     """Map a scene along a scripted trajectory and report reconstruction accuracy."""
-    from .config import Config, build_tsdf, load_config
+    from .config import Config, config_from_dict, load_config
     from .mapping import map_views, scripted_views
     from .runner import check_writable, write_mesh, write_outputs
     from .scene import Scene
+    from .sensors import build_sensor
     from .sequence_cli import cmd_map_sequence, reject_sequence_flags
-    from .tsdf import map_file_path
+    from .tsdf import build_tsdf, map_file_path
 
     if Path(args.scene).is_dir():  # a user's posed depth sequence
         return cmd_map_sequence(args)
     reject_sequence_flags(args)
     config = load_config(args.config) if args.config else Config()
-    if args.seed is not None:
-        config.seed = args.seed
+    config = config_from_dict(overrides(args), base=config)  # validated as a file's values are
     for path, what in ((args.save_mesh, "mesh file"), (args.save_map, "map file"), (args.summary, "summary file")):
         check_writable(path, what)
     scene = Scene.load(args.scene)
-    camera = config.sensor.build(two_d=False)
+    camera = build_sensor(config.sensor, planar=False)
     if not hasattr(camera, "fx"):
         raise VolexploreError("volexplore map needs sensor.kind = 'camera'")
     tsdf = build_tsdf(config)
@@ -65,6 +65,17 @@ def cmd_map(args: argparse.Namespace) -> int:
     return 1 if errors else 0
 
 
+def overrides(args: argparse.Namespace) -> dict:
+    """The command line's configuration overrides, as the tables of a config file:
+    ``--seed`` is ``seed``, ``--steps`` is ``explore.max_steps``."""
+    data: dict = {}
+    if getattr(args, "seed", None) is not None:
+        data["seed"] = args.seed
+    if getattr(args, "steps", None) is not None:
+        data["explore"] = {"max_steps": args.steps}
+    return data
+
+
 def _parse_start(text: str | None) -> list[float] | None:
     if text is None:
         return None
@@ -77,7 +88,7 @@ def _parse_start(text: str | None) -> list[float] | None:
     return vals
 
 
-def _scene_config(scene_name: str, path: Path | None):
+def scene_config(scene_name: str, path: Path | None):
     """The run configuration: a builtin scene's own defaults (scenes/NAME/explore.toml),
     then the user's TOML file on top."""
     from .config import Config, load_config
@@ -94,16 +105,11 @@ def _scene_config(scene_name: str, path: Path | None):
 
 def cmd_explore(args: argparse.Namespace) -> int:
     """Explore a scene autonomously and record the run."""
+    from .config import config_from_dict
     from .runner import run_exploration
     from .scene import Scene
 
-    config = _scene_config(args.scene, args.config)
-    if args.seed is not None:
-        config.seed = args.seed
-    if args.steps is not None:
-        if args.steps < 1:
-            raise VolexploreError(f"--steps must be >= 1, got {args.steps}")
-        config.explore.max_steps = args.steps
+    config = config_from_dict(overrides(args), base=scene_config(args.scene, args.config))  # validated as a file is
     scene = Scene.load(args.scene)
     record = args.record or Path(f"{Path(args.scene).stem}-seed{config.seed}.rrd")
     summary = run_exploration(scene, config, scene_label=args.scene, start=_parse_start(args.start),

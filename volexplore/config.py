@@ -5,6 +5,11 @@ asymmetric truncation with ``trunc_pos`` = robot radius + safety margin and
 ``trunc_neg`` = two voxels) and otherwise a Kinect-like indoor robot.  Every
 TOML table maps to one dataclass; an unknown key or a value of the wrong type is
 a :class:`~volexplore.errors.ConfigError` that names it.
+
+The configuration is plain data: this module imports nothing of the algorithm.  Each
+component builds itself from its part in its own module: ``build_sensor`` (sensors),
+``build_primitives`` (robot), ``build_tsdf`` (tsdf), ``build_predictor`` (predictor),
+``build_planner`` (planner), ``build_navigator`` (frontier).
 """
 
 from __future__ import annotations
@@ -18,12 +23,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import ConfigError
-from .sensors import KINECT_NOISE_COEFF, NOISE_MODELS, PinholeCamera, RowSensor
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
+
+#: Kinect depth noise coefficient of eq. (23): sigma(z) = 1.425e-3 z^2 (metres).
+KINECT_NOISE_COEFF = 1.425e-3
+
+#: Depth noise models: ``"kinect"``, ``lambda(z^2) = noise_coeff * z^2`` (eq. 23); ``"constant"``,
+#: ``lambda = noise_coeff`` metres at every depth.
+NOISE_MODELS = ("kinect", "constant")
 
 
 @dataclass
@@ -52,21 +63,6 @@ class SensorConfig:
             raise ConfigError(f"sensor.kind must be 'auto', 'camera' or 'row', got {self.kind!r}")
         if self.planning_scale is not None and not 0.0 < self.planning_scale <= 1.0:
             raise ConfigError(f"sensor.planning_scale must be in (0, 1], got {self.planning_scale!r}")
-
-    def planning_factor(self, sensor: PinholeCamera | RowSensor) -> float:
-        """The planning resolution factor for ``sensor`` (see ``planning_scale``)."""
-        if self.planning_scale is not None:
-            return self.planning_scale
-        return 0.05 if isinstance(sensor, PinholeCamera) else 0.125
-
-    def build(self, two_d: bool = False) -> PinholeCamera | RowSensor:
-        """The sensor used for mapping (``kind = "auto"`` picks by ``two_d``)."""
-        if self.kind == "row" or (self.kind == "auto" and two_d):
-            return RowSensor(self.num_rays, self.hfov_deg, self.min_range, self.max_range, self.noise_coeff,
-                             self.noise_model)
-        return PinholeCamera.from_fov(self.width, self.height, self.hfov_deg, self.vfov_deg,
-                                      min_range=self.min_range, max_range=self.max_range,
-                                      noise_coeff=self.noise_coeff, noise_model=self.noise_model)
 
 
 @dataclass
@@ -121,16 +117,6 @@ class MotionConfig:
         if not self.duration > 0:
             raise ConfigError(f"motion.duration must be > 0, got {self.duration!r}")
 
-    def build(self, two_d: bool):
-        from .robot import differential_drive_primitives, se3_primitives
-
-        try:
-            if two_d:
-                return differential_drive_primitives(self.speeds, self.yaw_rates, self.duration)
-            return se3_primitives(self.speed, self.climb_rate, self.yaw_rate, self.pitch_rate, self.duration)
-        except ValueError as exc:
-            raise ConfigError(f"motion: {exc}") from exc
-
 
 @dataclass
 class ExploreConfig:
@@ -141,12 +127,12 @@ class ExploreConfig:
     stop_info: float = 0.5  #: nats: a replan whose best path is worth less counts as uninformative
     patience: int = 10  #: stop after this many uninformative replans in a row
     start: list[float] | None = None  #: x, y[, z[, yaw]] of the start; default: derived from the scene
-    bounds_min: list[float] | None = None  #: exploration bounds (lower corner); default: the scene's box
+    bounds_min: list[float] | None = None  #: exploration bounds (lower corner); default: the scene's box (bounds_from)
     bounds_max: list[float] | None = None  #: exploration bounds (upper corner)
     map_log_every: int = 25  #: log the map images / mesh and the search tree every this many steps
     #: at the start, turn in place (and in 3D tilt up and down) while no motion that moves the
     #: robot is admissible: the collision check never trusts unknown space, and a forward-looking
-    #: sensor has not seen the space beside and above its own body (see Explorer.look_around)
+    #: sensor has not seen the space beside and above its own body (see Agent.look_around)
     look_around: bool = True
 
     def __post_init__(self) -> None:
@@ -183,10 +169,37 @@ class FrontierConfig:
             raise ConfigError(f"frontier.stall_gain must be >= 0, got {self.stall_gain!r}")
 
 
-def _planner_config():
-    from .planner import PlannerConfig
+@dataclass
+class PlannerConfig:
+    """The planner: which one (``kind``), and the tree search settings (Algorithm 1)."""
 
-    return PlannerConfig()
+    #: the planner (see volexplore.planner.PLANNERS): "mi_tree", the paper's information tree
+    kind: str = "mi_tree"
+    horizon: int = 3  #: T, the minimum planning horizon in primitives
+    max_horizon: int = 12  #: the horizon extension stops here
+    #: INFOMIN, nats: extend the horizon while the best value is at most this.  The paper gives no
+    #: value; it should exceed what re-viewing mapped surfaces yields, which grows with the rays of
+    #: the planning sensor (the 2D scenes use 200: see their explore.toml)
+    info_min: float = 1.0
+    sigma0: float = 1.0  #: pseudo-prior standard deviation of unseen voxels (Sec. V), m; the paper: 0.001
+    branch_and_bound: bool = True  #: prune branches that cannot beat the best path (same result)
+    prune_distance: float = 0.2  #: overlap pruning: position cell of a node, m
+    prune_angle_deg: float = 30.0  #: overlap pruning: heading (and pitch) cell of a node, degrees
+    collision_samples: int = 4  #: poses checked along each primitive
+    max_tilt_deg: float = 45.0  #: 3D: largest angle between the body's z axis and the vertical
+    max_nodes: int = 20000  #: the tree stops growing beyond this many nodes
+    #: collision check keeps the radius between voxel centres too (the plain rule of Sec. VI can
+    #: come about half a voxel closer); the 2D scenes turn it off: at 5 cm it closes narrow doors
+    strict_clearance: bool = True
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.horizon <= self.max_horizon:
+            raise ConfigError(f"planner: need 1 <= horizon <= max_horizon, got {self.horizon}, {self.max_horizon}")
+        for name in ("sigma0", "prune_distance", "prune_angle_deg"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"planner.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.collision_samples < 1:
+            raise ConfigError(f"planner.collision_samples must be >= 1, got {self.collision_samples}")
 
 
 @dataclass
@@ -198,7 +211,7 @@ class Config:
     robot: RobotConfig = field(default_factory=RobotConfig)
     map: MapConfig = field(default_factory=MapConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)
-    planner: "PlannerConfig" = field(default_factory=_planner_config)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
     frontier: FrontierConfig = field(default_factory=FrontierConfig)
     explore: ExploreConfig = field(default_factory=ExploreConfig)
 
@@ -207,9 +220,7 @@ class Config:
 
 
 def _type_hints(cls: type) -> dict:
-    from .planner import PlannerConfig
-
-    return typing.get_type_hints(cls, localns={"PlannerConfig": PlannerConfig})
+    return typing.get_type_hints(cls)
 
 
 def _convert(cls: type, data: dict, where: str):
@@ -298,17 +309,3 @@ def load_config(path: str | Path, base: Config | None = None) -> Config:
         return config_from_dict(data, base)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from exc
-
-
-def build_tsdf(config: Config, slice_height: float | None = None):
-    """The :class:`~volexplore.tsdf.GaussianTSDF` that ``config`` describes."""
-    from .tsdf import GaussianTSDF
-
-    m, r = config.map, config.robot
-    trunc_pos = r.radius + r.safety_margin if m.trunc_pos is None else m.trunc_pos
-    try:
-        return GaussianTSDF(m.voxel_size, trunc_pos=trunc_pos, trunc_neg=m.trunc_neg, taper_eps=m.taper_eps,
-                            incidence_floor=m.incidence_floor, block_resolution=m.block_resolution,
-                            slice_height=slice_height)
-    except ValueError as exc:
-        raise ConfigError(f"map: {exc}") from exc

@@ -83,7 +83,7 @@ from scipy import ndimage
 
 from .errors import InputError, MapFileError, VolexploreError, check_number
 from .scene import Scene
-from ._predict import near_tsdf
+from .kernels.queries import near_tsdf
 from .tsdf import GaussianTSDF, VoxelState
 
 __all__ = ["ObservableSet", "fibonacci_sphere"]
@@ -549,7 +549,7 @@ class ObservableSet:
         2D: the voxel's state is not ``UNKNOWN``.  3D: a ``TSDF`` voxel centre lies
         within ``tolerance`` (default ``2 * tsdf.voxel_size``) of the surface point;
         found by looking up the candidate voxels around each point in the map's block
-        table (:func:`volexplore._predict.near_tsdf`), which is equivalent to a
+        table (:func:`volexplore.kernels.queries.near_tsdf`), which is equivalent to a
         ``cKDTree`` query of ``tsdf.voxels(VoxelState.TSDF)`` with ``distance_upper_bound``
         but does not extract every voxel of the map.
         """

@@ -5,8 +5,8 @@ range reach.  When the best path it finds is worth at most ``info_min`` (after
 the horizon extension of Algorithm 1), every frontier within reach has been
 looked at, and the robot would wander.  In 3D it also happens that the tree keeps
 promising information that never comes (unseen voxels the prediction deems
-visible that the sensor does not reach, e.g. at grazing angles): the explorer then
-sees the map stop growing (:meth:`volexplore.explorer.Explorer._stalled`).  The
+visible that the sensor does not reach, e.g. at grazing angles): the agent then
+sees the map stop growing (:meth:`volexplore.agent.Agent.stalled`).  The
 navigator then steers it towards the nearest place from which many frontier
 voxels (unseen voxels next to seen free
 space, which the predictor treats as surfaces with the pseudo-prior of Sec. V)
@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 from scipy import ndimage
 
-from .config import FrontierConfig
+from .config import Config, FrontierConfig
 from .planner import Plan
 from .predictor import MeasurementPredictor
 from .robot import MotionPrimitive
@@ -130,3 +130,11 @@ def _wavefront(free, goal):
                 queue[tail, 0], queue[tail, 1], queue[tail, 2] = a, b, e
                 tail += 1
     return dist
+
+
+def build_navigator(config: Config, predictor: MeasurementPredictor, primitives: tuple[MotionPrimitive, ...],
+                    planar: bool) -> FrontierNavigator | None:
+    """The frontier navigator that ``config.frontier`` describes, or None where it is off."""
+    if not config.frontier.enabled:
+        return None
+    return FrontierNavigator(config.frontier, predictor, config.robot.radius, primitives, planar)

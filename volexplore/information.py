@@ -2,7 +2,7 @@
 
 Under independent Gaussian voxels and Gaussian measurements the information of a
 measurement is closed-form (eq. 19-21).  These are the reference formulas; the
-planner evaluates the same expressions inside :func:`volexplore._predict.tree_values`.
+planner evaluates the same expressions inside :func:`volexplore.kernels.prediction.tree_values`.
 """
 
 from __future__ import annotations

@@ -9,6 +9,10 @@ node is the information of the path from the root to it (eq. 22), computed by
 a depth-first search with branch-and-bound.  While the best value is at most
 ``info_min`` the horizon grows by one level (Algorithm 1, lines 15-16).  The
 first primitive towards the best node is returned.
+
+Every planner has one small interface (:class:`Planner`: the current body pose in, a
+:class:`Plan` with its first motion out, reading only the map through its predictor) and
+is built by :func:`build_planner` from ``[planner] kind``.
 """
 
 from __future__ import annotations
@@ -16,45 +20,16 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Callable, Protocol
 
 import numpy as np
 
-from . import _predict as P
+from .config import Config, PlannerConfig
 from .errors import ConfigError
+from .kernels.prediction import tree_values
 from .predictor import MeasurementPredictor
-from .robot import MotionPrimitive
+from .robot import T_BODY_CAMERA, MotionPrimitive
 from .se3 import propagate_batch, so3_log
-
-
-@dataclass
-class PlannerConfig:
-    """Tree search settings (Algorithm 1)."""
-
-    horizon: int = 3  #: T, the minimum planning horizon in primitives
-    max_horizon: int = 12  #: the horizon extension stops here
-    #: INFOMIN, nats: extend the horizon while the best value is at most this.  The paper gives no
-    #: value; it should exceed what re-viewing mapped surfaces yields, which grows with the rays of
-    #: the planning sensor (the 2D scenes use 200: see their explore.toml)
-    info_min: float = 1.0
-    sigma0: float = 1.0  #: pseudo-prior standard deviation of unseen voxels (Sec. V), m; the paper: 0.001
-    branch_and_bound: bool = True  #: prune branches that cannot beat the best path (same result)
-    prune_distance: float = 0.2  #: overlap pruning: position cell of a node, m
-    prune_angle_deg: float = 30.0  #: overlap pruning: heading (and pitch) cell of a node, degrees
-    collision_samples: int = 4  #: poses checked along each primitive
-    max_tilt_deg: float = 45.0  #: 3D: largest angle between the body's z axis and the vertical
-    max_nodes: int = 20000  #: the tree stops growing beyond this many nodes
-    #: collision check keeps the radius between voxel centres too (the plain rule of Sec. VI can
-    #: come about half a voxel closer); the 2D scenes turn it off: at 5 cm it closes narrow doors
-    strict_clearance: bool = True
-
-    def __post_init__(self) -> None:
-        if not 1 <= self.horizon <= self.max_horizon:
-            raise ConfigError(f"planner: need 1 <= horizon <= max_horizon, got {self.horizon}, {self.max_horizon}")
-        for name in ("sigma0", "prune_distance", "prune_angle_deg"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"planner.{name} must be > 0, got {getattr(self, name)!r}")
-        if self.collision_samples < 1:
-            raise ConfigError(f"planner.collision_samples must be >= 1, got {self.collision_samples}")
 
 
 @dataclass
@@ -82,6 +57,20 @@ class Plan:
         """(N - 1, 2, 3) parent-to-child position segments, for logging."""
         child = np.arange(1, self.num_nodes)
         return np.stack([self.node_poses[self.parent[child], :3, 3], self.node_poses[child, :3, 3]], axis=1)
+
+
+class Planner(Protocol):
+    """What the agent needs of a planner: the primitives it moves by, and a plan from the
+    current body pose (world from body) that reads only the map.  A planner without a tree
+    (a baseline) returns a :class:`Plan` whose nodes are the root and its chosen path.
+    Register a new one in :data:`PLANNERS` under its ``[planner] kind``."""
+
+    primitives: tuple[MotionPrimitive, ...]
+
+    def plan(self, T_world_body: np.ndarray) -> Plan:
+        """A plan from ``T_world_body``; ``Plan.first_step`` is the motion to execute
+        (None: no admissible motion)."""
+        ...
 
 
 class TreePlanner:
@@ -210,7 +199,27 @@ class TreePlanner:
             first_child[p] = node
         off = np.concatenate(offsets)
         cat = (lambda parts, dt: np.concatenate(parts) if parts else np.zeros(0, dtype=dt))
-        return P.tree_values(parent_a, first_child, next_sibling, np.asarray(level, dtype=np.int64), off,
-                             cat(keys, np.int64), cat(prior, np.float64), cat(meas, np.float64),
-                             np.concatenate(gain), max_level, self.config.branch_and_bound,
-                             self.predictor.tsdf.block_resolution)
+        return tree_values(parent_a, first_child, next_sibling, np.asarray(level, dtype=np.int64), off,
+                           cat(keys, np.int64), cat(prior, np.float64), cat(meas, np.float64),
+                           np.concatenate(gain), max_level, self.config.branch_and_bound,
+                           self.predictor.tsdf.block_resolution)
+
+
+def _mi_tree(config: Config, predictor: MeasurementPredictor, primitives: tuple[MotionPrimitive, ...],
+             planar: bool) -> TreePlanner:
+    # The robot radius: trunc_pos adds the safety margin (Sec. VI).
+    return TreePlanner(config.planner, primitives, predictor, T_BODY_CAMERA, config.robot.radius, planar=planar)
+
+
+#: The planners by ``[planner] kind``: each builder takes (config, predictor, primitives, planar).
+PLANNERS: dict[str, Callable[..., Planner]] = {"mi_tree": _mi_tree}
+
+
+def build_planner(config: Config, predictor: MeasurementPredictor, primitives: tuple[MotionPrimitive, ...],
+                  planar: bool) -> Planner:
+    """The planner ``config.planner.kind`` names, over ``predictor`` (the map), moving by
+    ``primitives``; ``planar``: the robot lives in the slice plane (2D)."""
+    kind = config.planner.kind
+    if kind not in PLANNERS:
+        raise ConfigError(f"planner.kind must be one of {', '.join(sorted(PLANNERS))}, got {kind!r}")
+    return PLANNERS[kind](config, predictor, tuple(primitives), planar)

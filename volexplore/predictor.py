@@ -16,10 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _predict as P
+from .config import Config, SensorConfig
 from .errors import InputError
+from .kernels import prediction as P
+from .kernels.integration import PINHOLE
+from .kernels.queries import ball_known_free
 from .sensors import PinholeCamera, RowSensor, Sensor
-from ._kernels import PINHOLE
 from .tsdf import GaussianTSDF, MapView, sensor_params
 
 
@@ -56,7 +58,7 @@ class MeasurementPredictor:
         bounds: exploration bounds ``(lo (3,), hi (3,))``: voxels outside are
             never frontiers and rays stop there.
         strict_clearance: the collision check keeps the radius between voxel centres too
-            (see :func:`volexplore._predict.ball_known_free`).
+            (see :func:`volexplore.kernels.queries.ball_known_free`).
     """
 
     def __init__(self, tsdf: GaussianTSDF, sensor: Sensor, sigma0: float,
@@ -129,7 +131,7 @@ class MeasurementPredictor:
 
     def known_free(self, points: np.ndarray, radius: float, body: np.ndarray | None = None) -> np.ndarray:
         """Whether the robot (a ball of ``radius``) may stand at each point (N, 3); see
-        :func:`volexplore._predict.ball_known_free` for the rule.
+        :func:`volexplore.kernels.queries.ball_known_free` for the rule.
 
         ``body``: the robot's current position; its own ball counts as free (it stands
         there), so that a noisy reading inside the body cannot trap it."""
@@ -140,8 +142,8 @@ class MeasurementPredictor:
         layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
         body = np.full(3, np.inf) if body is None else np.asarray(body, dtype=np.float64).reshape(3)
-        return P.ball_known_free(pts, float(radius), v.key_origin, v.table, v.block_resolution, v.voxel_size,
-                                 v.mean, v.state, self.lo, self.hi, layer_z, body, self.strict_clearance)
+        return ball_known_free(pts, float(radius), v.key_origin, v.table, v.block_resolution, v.voxel_size,
+                               v.mean, v.state, self.lo, self.hi, layer_z, body, self.strict_clearance)
 
 
 def planning_sensor(sensor: Sensor, scale: float) -> Sensor:
@@ -152,3 +154,19 @@ def planning_sensor(sensor: Sensor, scale: float) -> Sensor:
         return RowSensor(max(2, int(round(sensor.num_rays * scale))), sensor.hfov_deg, sensor.min_range,
                          sensor.max_range, sensor.noise_coeff, sensor.noise_model)
     raise InputError(f"unknown sensor type {type(sensor).__name__}")
+
+
+def planning_scale(config: SensorConfig, sensor: Sensor) -> float:
+    """The resolution factor of the prediction sensor (``sensor.planning_scale``; default
+    0.05 for the camera, 0.125 for the row sensor)."""
+    if config.planning_scale is not None:
+        return config.planning_scale
+    return 0.05 if isinstance(sensor, PinholeCamera) else 0.125
+
+
+def build_predictor(config: Config, tsdf: GaussianTSDF, sensor: Sensor,
+                    bounds: tuple[np.ndarray, np.ndarray]) -> MeasurementPredictor:
+    """The predictor that ``config`` describes, over ``tsdf``, for a reduced copy of the
+    mapping ``sensor``, within the exploration ``bounds`` (lo (3,), hi (3,), world frame)."""
+    return MeasurementPredictor(tsdf, planning_sensor(sensor, planning_scale(config.sensor, sensor)),
+                                config.planner.sigma0, bounds, strict_clearance=config.planner.strict_clearance)

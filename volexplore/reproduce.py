@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import Config, load_config
+from .config import Config, config_from_dict, load_config
 from .report import write_report
 from .runner import run_exploration, write_json
 from .scene import SCENES_DIR, Scene
@@ -31,9 +31,7 @@ def environment_config(name: str, paper: bool = False) -> Config:
     """The run configuration of one environment: its ``scenes/NAME/explore.toml``."""
     path = SCENES_DIR / name / "explore.toml"
     config = load_config(path) if path.is_file() else Config()
-    if paper:
-        config.planner.sigma0 = PAPER_SIGMA0
-    return config
+    return config_from_dict({"planner": {"sigma0": PAPER_SIGMA0}}, base=config) if paper else config
 
 
 def reproduce(out: Path, *, paper: bool = False, steps: int | None = None, progress: bool = True,
@@ -43,8 +41,8 @@ def reproduce(out: Path, *, paper: bool = False, steps: int | None = None, progr
     rows = []
     for name in environments:
         config = environment_config(name, paper)
-        if steps is not None:
-            config.explore.max_steps = steps
+        if steps is not None:  # validated as a file's value is
+            config = config_from_dict({"explore": {"max_steps": steps}}, base=config)
         scene = Scene.load(name)
         summary = run_exploration(scene, config, scene_label=name, record=out / f"{name}.rrd",
                                   summary=out / f"{name}.json", progress=progress)

@@ -19,7 +19,8 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import InputError
+from .config import MotionConfig
+from .errors import ConfigError, InputError
 from .se3 import check_pose, check_pose_batch, propagate, propagate_batch
 
 __all__ = [
@@ -194,3 +195,14 @@ def sensor_pose(T_world_body: ArrayLike, T_body_sensor: ArrayLike = T_BODY_CAMER
     T_wb = check_pose_batch(T_world_body, "T_world_body")
     T_bs = check_pose(T_body_sensor, "T_body_sensor")
     return T_wb @ T_bs
+
+
+def build_primitives(config: MotionConfig, planar: bool) -> tuple[MotionPrimitive, ...]:
+    """The motion primitives U that ``config`` describes: differential drive for a planar
+    run (Sec. VI), the SE(3) set otherwise."""
+    try:
+        if planar:
+            return differential_drive_primitives(config.speeds, config.yaw_rates, config.duration)
+        return se3_primitives(config.speed, config.climb_rate, config.yaw_rate, config.pitch_rate, config.duration)
+    except ValueError as exc:
+        raise ConfigError(f"motion: {exc}") from exc

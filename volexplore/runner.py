@@ -1,4 +1,6 @@
-"""One exploration run end to end: explorer, recorder, coverage, progress and outputs.
+"""One exploration run end to end: it composes the world (the scene), the agent (through
+the exploration loop of :mod:`volexplore.explorer`), the evaluation (coverage,
+clearance, reconstruction quality), the recorder, progress and outputs.
 
 This is what ``volexplore explore`` and ``volexplore reproduce`` call.  It makes
 sure that a run which stops for any reason (budget, exhausted information,
@@ -27,6 +29,7 @@ from .explorer import Explorer, StepRecord
 from .planner import Plan
 from .recorder import Recorder
 from .scene import Scene
+from .world import World, exploration_bounds
 from .sensors import PinholeCamera
 from .tsdf import VoxelState, map_file_path
 
@@ -93,23 +96,28 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
     for path, what in ((record, "recording"), (summary, "summary file"), (save_map, "map file"),
                        (save_mesh, "mesh file")):
         check_writable(path, what)
-    explorer = Explorer(scene, config, start=start)
+    # Compose: the world, the bounds the runner derives for the agent, the loop, the evaluation.
+    world = World(scene, config.seed)
+    bounds, bounds_from = exploration_bounds(config, world)
+    explorer = Explorer(world, config, start=start, bounds=bounds)
+    agent = explorer.agent
     observable = ObservableSet.compute(
         scene, start_xyz=explorer.T_world_body[:3, 3], robot_radius=config.robot.radius,
         max_range=config.sensor.max_range, voxel_size=config.map.voxel_size, bounds=explorer.bounds,
         seed=config.seed)
     explorer.coverage = observable
-    run_info = {"scene": scene_label, "mode": "2d" if explorer.two_d else "3d", "config": config.to_dict(),
-                "start": explorer.T_world_body.tolist(), "bounds": [b.tolist() for b in explorer.bounds]}
-    recorder = Recorder(record, config=run_info, two_d=explorer.two_d) if record else None
+    run_info = {"scene": scene_label, "mode": "2d" if explorer.planar else "3d", "config": config.to_dict(),
+                "start": explorer.T_world_body.tolist(), "bounds": [b.tolist() for b in bounds],
+                "bounds_from": bounds_from}
+    recorder = Recorder(record, config=run_info, two_d=explorer.planar) if record else None
     bar = Progress(config.explore.max_steps, progress)
     trajectory: list[np.ndarray] = []
     quality: list[dict] = []  # 3D: reconstruction quality at the map rate (evaluation only)
 
     def evaluate(step: int) -> None:
-        if explorer.two_d or (quality and quality[-1]["step"] == step):
+        if explorer.planar or (quality and quality[-1]["step"] == step):
             return
-        q = reconstruction_quality(explorer.tsdf, scene, observable.surface_points, seed=config.seed)
+        q = reconstruction_quality(agent.tsdf, scene, observable.surface_points, seed=config.seed)
         quality.append({"step": step, "sim_time_s": explorer.sim_time, **q.metrics()})
         if recorder:
             recorder.log_metrics(step, explorer.sim_time, q.metrics())
@@ -137,18 +145,19 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
             _close_recording(recorder, explorer, result, record)
     out = {"scene": scene_label, "mode": run_info["mode"], **result.summary(config.seed),
            "observable": int(observable.num_observable), "wall_time_s": time.perf_counter() - t0,
-           "map_blocks": explorer.tsdf.num_blocks, "map_bytes": explorer.tsdf.memory_bytes,
-           "seen_volume_m3": explorer.tsdf.num_seen_cells * explorer.tsdf.voxel_size ** 3}
+           "map_blocks": agent.tsdf.num_blocks, "map_bytes": agent.tsdf.memory_bytes,
+           "seen_volume_m3": agent.tsdf.num_seen_cells * agent.tsdf.voxel_size ** 3,
+           "bounds": [b.tolist() for b in bounds], "bounds_from": bounds_from}
     if quality:  # 3D: the final reconstruction quality, and its history
         out.update(accuracy_m=quality[-1]["accuracy_m"], completeness=quality[-1]["completeness"],
                    quality=quality)
     outputs = []
     if save_map:
         out["map_file"] = str(map_file_path(save_map))
-        outputs.append(("map file", save_map, lambda: explorer.tsdf.save(save_map)))
+        outputs.append(("map file", save_map, lambda: agent.tsdf.save(save_map)))
     if save_mesh:
         out["mesh_file"] = str(save_mesh)
-        outputs.append(("mesh file", save_mesh, lambda: write_mesh(save_mesh, explorer.tsdf.extract_mesh())))
+        outputs.append(("mesh file", save_mesh, lambda: write_mesh(save_mesh, agent.tsdf.extract_mesh())))
     write_outputs(out, summary, outputs)
     return out
 
@@ -219,9 +228,9 @@ def _stop_on_sigint(explorer: Explorer):
 
 
 def _log_map(recorder: Recorder, explorer: Explorer, step: int) -> None:
-    tsdf = explorer.tsdf
+    tsdf = explorer.agent.tsdf
     lo, hi = explorer.bounds
-    if explorer.two_d:
+    if explorer.planar:
         mean, var, state, extent = tsdf.slice_grid(lo, hi)
         recorder.log_map_2d(mean, var, state, extent)
     else:
@@ -241,7 +250,7 @@ def _log_step(recorder: Recorder, explorer: Explorer, rec: StepRecord, plan: Pla
     metrics = {k: float(v) for k, v in metrics.items() if v is not None and np.isfinite(v)}
     recorder.log_step(rec.step, rec.sim_time_s, T_world_body=rec.T_world_body, T_world_sensor=rec.T_world_sensor,
                       trajectory=trajectory, metrics=metrics)
-    sensor = explorer.sensor
+    sensor = explorer.agent.sensor
     every = explorer.config.explore.map_log_every
     if isinstance(sensor, PinholeCamera):
         if rec.step % every == 0:

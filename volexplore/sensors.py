@@ -18,15 +18,8 @@ from typing import Union
 
 import numpy as np
 
+from .config import KINECT_NOISE_COEFF, NOISE_MODELS, SensorConfig
 from .errors import InputError, check_number
-
-#: Kinect depth noise coefficient of eq. (23): sigma(z) = 1.425e-3 z^2 (metres).
-KINECT_NOISE_COEFF = 1.425e-3
-
-
-#: Depth noise models: ``"kinect"``, ``lambda(z^2) = noise_coeff * z^2`` (eq. 23); ``"constant"``,
-#: ``lambda = noise_coeff`` metres at every depth.
-NOISE_MODELS = ("kinect", "constant")
 
 
 def sensor_noise(depth: np.ndarray | float, noise_coeff: float = KINECT_NOISE_COEFF,
@@ -210,3 +203,14 @@ def check_depth(depth: np.ndarray, sensor: Sensor, name: str = "depth") -> np.nd
         if np.less(depth, 0).any() and ((depth < 0) & (depth > -np.inf)).any():
             raise InputError(f"{name} contains negative depths")
     return np.ascontiguousarray(depth, dtype=np.float32)
+
+
+def build_sensor(config: SensorConfig, planar: bool) -> PinholeCamera | RowSensor:
+    """The mapping sensor that ``config`` describes (``kind = "auto"``: the row sensor for a
+    planar run, the camera otherwise)."""
+    if config.kind == "row" or (config.kind == "auto" and planar):
+        return RowSensor(config.num_rays, config.hfov_deg, config.min_range, config.max_range, config.noise_coeff,
+                         config.noise_model)
+    return PinholeCamera.from_fov(config.width, config.height, config.hfov_deg, config.vfov_deg,
+                                  min_range=config.min_range, max_range=config.max_range,
+                                  noise_coeff=config.noise_coeff, noise_model=config.noise_model)

@@ -32,9 +32,11 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
-from . import _kernels as K
-from ._predict import frontier_keys, unpack_voxel_keys
-from .errors import InputError, MapFileError, check_number
+from .kernels import integration as K
+from .kernels import voxels
+from .kernels.queries import frontier_keys
+from .config import Config
+from .errors import ConfigError, InputError, MapFileError, check_number
 from .se3 import check_pose
 from .sensors import KINECT_NOISE_COEFF, NOISE_MODELS, PinholeCamera, RowSensor, Sensor, check_depth
 
@@ -56,14 +58,14 @@ def map_file_path(path: str | Path) -> Path:
 class VoxelState(IntEnum):
     """What the map knows about a voxel."""
 
-    UNKNOWN = 0
-    SEEN_FREE = 1
-    TSDF = 2
+    UNKNOWN = int(voxels.UNKNOWN)
+    SEEN_FREE = int(voxels.SEEN_FREE)
+    TSDF = int(voxels.TSDF)
 
 
 def sensor_params(sensor: Sensor) -> tuple[int, np.ndarray]:
     """The sensor model as the kernels take it: its kind and parameter vector (see
-    :mod:`volexplore._kernels`), the noise model's flag last."""
+    :mod:`volexplore.kernels.integration`), the noise model's flag last."""
     quadratic = 1.0 if sensor.noise_model == "kinect" else 0.0
     if isinstance(sensor, PinholeCamera):
         return K.PINHOLE, np.array(
@@ -79,7 +81,7 @@ def sensor_params(sensor: Sensor) -> tuple[int, np.ndarray]:
 class MapView:
     """A read-only snapshot of the map for the JIT-compiled predictors: a dense table
     from block coordinates to buffer slots over the allocated blocks' bounding box,
-    and the flat voxel buffers (see :mod:`volexplore._predict`)."""
+    and the flat voxel buffers (see :mod:`volexplore.kernels`)."""
 
     key_origin: np.ndarray  # (3,) int64: block coordinates of table[0, 0, 0]
     table: np.ndarray  # (nx, ny, nz) int64: buffer slot, or -1 where no block exists
@@ -123,7 +125,7 @@ class GaussianTSDF:
             fronto-parallel surface): the map stores and truncates the distance
             perpendicular to the surface rather than the z-depth difference ``h`` of
             eq. (7), so that the negative band is ``trunc_neg`` thick at any incidence
-            (:func:`volexplore._kernels.integrate_blocks`).  Along a grazing ray the band
+            (:func:`volexplore.kernels.integration.integrate_blocks`).  Along a grazing ray the band
             reaches at most ``trunc_neg / incidence_floor``; default 0.25 (four times ``trunc_neg``).
         block_resolution: voxels per block edge.
         slice_height: if given, the map is the paper's 2D slice: only the voxel
@@ -503,7 +505,7 @@ class GaussianTSDF:
         keys = np.unique(frontier_keys(v.key_origin, v.table, v.block_resolution, self.voxel_size, v.state,
                                        np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64),
                                        self.slice_height is not None))
-        return unpack_voxel_keys(keys) * self.voxel_size
+        return voxels.unpack_voxel_keys(keys) * self.voxel_size
 
     # --------------------------------------------------------------- statistics
     def statistics(self) -> MapStatistics:
@@ -868,3 +870,16 @@ def write_variance_ply(path: str | Path, mesh: o3d.t.geometry.TriangleMesh) -> P
     except OSError as exc:
         raise InputError(f"cannot write mesh file {path}: {exc.strerror or exc}") from exc
     return path
+
+
+def build_tsdf(config: Config, slice_height: float | None = None) -> GaussianTSDF:
+    """The map that ``config`` describes (``[map]``; ``trunc_pos`` defaults to the robot's
+    radius plus its safety margin, Sec. VI); ``slice_height``: a planar map's voxel layer."""
+    m, r = config.map, config.robot
+    trunc_pos = r.radius + r.safety_margin if m.trunc_pos is None else m.trunc_pos
+    try:
+        return GaussianTSDF(m.voxel_size, trunc_pos=trunc_pos, trunc_neg=m.trunc_neg, taper_eps=m.taper_eps,
+                            incidence_floor=m.incidence_floor, block_resolution=m.block_resolution,
+                            slice_height=slice_height)
+    except ValueError as exc:
+        raise ConfigError(f"map: {exc}") from exc

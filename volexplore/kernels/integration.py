@@ -20,17 +20,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import config, njit, prange
+from numba import njit, prange
 
-# TBB on this platform is too old for numba; prefer OpenMP, fall back to numba's own pool.
-config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
+from .voxels import SEEN_FREE, TSDF, UNKNOWN
 
+# Sensor models (the parameter vectors above).
 PINHOLE = 0
 ROW = 1
-
-UNKNOWN = np.uint8(0)
-SEEN_FREE = np.uint8(1)
-TSDF = np.uint8(2)
 
 #: Side of the square pixel tiles used to bound depth over a block's footprint.
 TILE = 8
@@ -42,7 +38,7 @@ IN_FRONT = np.uint8(2)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _project(kind, params, xc, yc, zc, half_voxel):
+def project(kind, params, xc, yc, zc, half_voxel):
     """Image coordinates ``(u, v)`` of a camera-frame point, and whether it is in view."""
     if zc <= 0.0:
         return 0.0, 0.0, False
@@ -165,7 +161,7 @@ def incidence_factors(kind, params, depth2d, voxel_size, floor, noise_coeff):
     f = params[0] if kind == PINHOLE else 1.0 / params[1]  # pixels per unit of the image plane
     for r in prange(h):
         for c in range(w):
-            out[r, c] = _incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff)
+            out[r, c] = incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff)
     return out
 
 
@@ -228,7 +224,7 @@ def _tangent(kind, params, depth2d, r, c, dr, dc, k, x0, y0, z0, slope, noise):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff):
+def incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff):
     x0, y0, z0, ok = _back_project(kind, params, depth2d, r, c)
     if not ok:
         return 1.0
@@ -531,7 +527,7 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, factors, keys, block_
                 # behind every surface (untouched), or in front of all of them and already seen.
                 if zc > far_limit or (zc < near_limit and state[idx] != UNKNOWN):
                     continue
-                u, v, ok = _project(kind, params, xc, yc, zc, half_voxel)
+                u, v, ok = project(kind, params, xc, yc, zc, half_voxel)
                 if not ok:
                     continue
                 status, zhat, zeta2 = associate(kind, params, depth2d, u, v, xc, zc, noise_coeff, depth_jump)

@@ -1,6 +1,6 @@
 """Numba kernels of the planner's hot paths: measurement prediction from the map
-(Sec. III-B, eq. 12-14, frontiers of Sec. V), the path information of eq. (22)
-over a tree with branch-and-bound, and collision checks.
+(Sec. III-B, eq. 12-14, frontiers of Sec. V) and the path information of eq. (22)
+over a tree with branch-and-bound.
 
 The map is read through a :class:`~volexplore.tsdf.MapView`: a dense table from
 block coordinates to buffer slots, and the flat voxel buffers.
@@ -13,62 +13,12 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ._kernels import (MEASURED, PINHOLE, SEEN_FREE, TSDF, UNKNOWN, _incidence_one, _project, associate, box_footprint,
-                       incidence_at, tapered)
+from .integration import MEASURED, PINHOLE, associate, box_footprint, incidence_at, incidence_one, project, tapered
+from .voxels import SEEN_FREE, TSDF, UNKNOWN, block_shift, in_bounds, lookup, voxel_key
 
 NO_RETURN = 0
 SURFACE = 1
 FRONTIER = 2
-
-_OFFSET = 1 << 20  # voxel indices are packed into one int64 key, 21 bits per axis
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def voxel_key(ix, iy, iz):
-    return ((ix + _OFFSET) << 42) | ((iy + _OFFSET) << 21) | (iz + _OFFSET)
-
-
-def unpack_voxel_keys(keys: np.ndarray) -> np.ndarray:
-    """The voxel indices (N, 3) int64 of packed keys (:func:`voxel_key`)."""
-    keys = np.asarray(keys, dtype=np.int64)
-    mask = (1 << 21) - 1
-    return np.stack([(keys >> 42) & mask, (keys >> 21) & mask, keys & mask], axis=1) - _OFFSET
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _shift(res):
-    """log2 of the (power-of-two) block resolution."""
-    k = 0
-    while (1 << k) < res:
-        k += 1
-    return k
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def block_slot(key_origin, table, res, ix, iy, iz):
-    """Buffer slot of the block holding voxel (ix, iy, iz), or -1 where it does not exist."""
-    sh = _shift(res)
-    tx = (ix >> sh) - key_origin[0]  # arithmetic shift: floor division by res
-    ty = (iy >> sh) - key_origin[1]
-    tz = (iz >> sh) - key_origin[2]
-    if tx < 0 or ty < 0 or tz < 0 or tx >= table.shape[0] or ty >= table.shape[1] or tz >= table.shape[2]:
-        return -1
-    return table[tx, ty, tz]
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def lookup(key_origin, table, res, ix, iy, iz):
-    """Flat buffer index of voxel (ix, iy, iz), or -1 where its block does not exist."""
-    buf = block_slot(key_origin, table, res, ix, iy, iz)
-    if buf < 0:
-        return -1
-    m = res - 1
-    return ((buf * res + (iz & m)) * res + (iy & m)) * res + (ix & m)
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _in_bounds(lo, hi, x, y, z):
-    return lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2]
 
 
 @njit(cache=True, error_model="numpy")
@@ -93,7 +43,7 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block
     tmx = ((ix + 0.5 * sx) * vs - ox) / dx if dx != 0 else inf
     tmy = ((iy + 0.5 * sy) * vs - oy) / dy if dy != 0 else inf
     tmz = ((iz + 0.5 * sz) * vs - oz) / dz if dz != 0 and not planar else inf
-    sh = _shift(res)
+    sh = block_shift(res)
     m = res - 1
     nx, ny, nz = table.shape
     sum_w = 0.0
@@ -178,7 +128,7 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block
                 # Outside the exploration bounds the ray still sees mapped surfaces (a floor
                 # at the lower bound has its band below it), but unseen space there is no
                 # frontier and ends the ray.
-                if not _in_bounds(lo, hi, px, py, pz):
+                if not in_bounds(lo, hi, px, py, pz):
                     break
                 if zi >= min_range:
                     return zi, FRONTIER
@@ -243,7 +193,7 @@ def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res
     R = poses[v, :3, :3]
     ox, oy, oz = poses[v, 0, 3], poses[v, 1, 3], poses[v, 2, 3]
     axz, ayz, azz = R[0, 2], R[1, 2], R[2, 2]
-    sh = _shift(res)
+    sh = block_shift(res)
     stamp = np.zeros(block_n[0] * block_n[1] * block_n[2], dtype=np.bool_)
     nx, ny, nz = table.shape
     n_blocks = 0
@@ -262,7 +212,7 @@ def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res
     img_h, img_w = (int(params[5]), int(params[4])) if kind == PINHOLE else (1, n_rays)
     img = depth[v].reshape(img_h, img_w)
     for j in range(n_rays):
-        factors[v, j] = _incidence_one(kind, params, img, j // img_w, j % img_w, params[0] if kind == PINHOLE
+        factors[v, j] = incidence_one(kind, params, img, j // img_w, j % img_w, params[0] if kind == PINHOLE
                                        else 1.0 / params[1], vs, incidence_floor, 0.0)  # noise-free prediction
     for j in range(n_rays):
         d = depth[v, j]
@@ -424,7 +374,7 @@ def _band_block(kind, params, R, ox, oy, oz, rot, trans, img, factor_img, half_v
                     continue
                 xc = R[0, 0] * qx + R[1, 0] * qy + R[2, 0] * qz
                 yc = R[0, 1] * qx + R[1, 1] * qy + R[2, 1] * qz
-                u, vv, ok = _project(kind, params, xc, yc, zc, half_voxel)
+                u, vv, ok = project(kind, params, xc, yc, zc, half_voxel)
                 if not ok:
                     continue
                 status, zhat, zeta2 = associate(kind, params, img, u, vv, xc, zc, noise_coeff, depth_jump)
@@ -569,7 +519,7 @@ def _accumulator_cells(keys, res):
     consecutive ids as they first appear (one small hash over blocks, grown as
     needed; measurements come block by block, so the last block is usually the
     one), and a voxel's cell is ``block id * res^3 + its offset in the block``."""
-    sh = _shift(res)
+    sh = block_shift(res)
     m = res - 1
     n = keys.shape[0]
     cap = 1024
@@ -640,155 +590,3 @@ def _push_children(node, first_child, next_sibling, stack_node, stack_phase, sp)
         k -= 1
         c = next_sibling[c]
     return sp + count
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, body, strict):
-    """Collision check of robot positions against the map (Sec. VI).
-
-    A position ``p`` inside the bounds is admissible when every voxel of the robot's
-    ball (centre within ``radius`` of ``p``) is known, and the map leaves the robot its
-    radius: for each voxel ``v`` at distance ``e`` from ``p`` that holds a TSDF mean
-    ``mu_v`` (the normal-corrected signed distance to the surface), ``mu_v + e >= radius``.
-    A voxel seen free (beyond ``trunc_pos`` = radius + safety margin in front of every
-    surface seen through it) passes; an unknown voxel, or a voxel with no block, fails:
-    unknown space is never admissible.  Why ``mu_v + e``: if the nearest surface is
-    ``D >= radius`` from ``p``, every voxel has ``mu_v >= D - e >= radius - e`` (triangle
-    inequality), so all pass; if ``D < radius``, a voxel on the segment from ``p`` to the
-    nearest surface point has ``mu_v + e <= D`` and fails.  So for an exact signed
-    distance the rule is the clearance test itself, up to the sampling by voxel centres,
-    and it does not depend on where the surface lies between centres.  Voxels just
-    outside the ball (up to half a voxel diagonal beyond the radius) are tested the same
-    way when they are known: a surface can lie between a voxel centre inside the ball and
-    one outside it.  Voxels inside the robot's current ball (radius around ``body``)
-    are exempt: it stands there.
-
-    With ``strict``, the margin also covers the sampling of the ball by voxel centres:
-    ``mu_v + e >= radius + 2 s^2 / radius`` with ``s`` half a voxel diagonal (in the
-    layer's plane in 2D), the second-order excess of ``mu_v + e`` over the true distance
-    for a voxel centre up to ``s`` off the segment towards a point-like obstacle."""
-    n = points.shape[0]
-    out = np.zeros(n, dtype=np.bool_)
-    planar = layer_z == layer_z
-    s = (0.5 * math.sqrt(2.0) if planar else 0.5 * math.sqrt(3.0)) * vs
-    reach = radius + s
-    need = radius + (2.0 * s * s / radius if strict else 0.0)
-    r = int(math.ceil(reach / vs))
-    for q in prange(n):
-        out[q] = _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r,
-                                reach, need, body)
-    return out
-
-
-@njit(cache=True, error_model="numpy")
-def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, reach, need,
-                   body):
-    px, py, pz = points[q, 0], points[q, 1], points[q, 2]
-    planar = layer_z == layer_z
-    if planar:
-        pz = layer_z
-    if not _in_bounds(lo, hi, px, py, pz):
-        return False
-    cx = int(round(px / vs))
-    cy = int(round(py / vs))
-    cz = int(round(pz / vs))
-    r2 = radius * radius
-    reach2 = reach * reach
-    rz = 0 if planar else r
-    for dz in range(-rz, rz + 1):
-        for dy in range(-r, r + 1):
-            for dx in range(-r, r + 1):
-                ix, iy, iz = cx + dx, cy + dy, cz + dz
-                ex = ix * vs - px
-                ey = iy * vs - py
-                ez = iz * vs - pz
-                e2 = ex * ex + ey * ey + ez * ez
-                if e2 > reach2:
-                    continue
-                bx = ix * vs - body[0]
-                by = iy * vs - body[1]
-                bz = 0.0 if planar else iz * vs - body[2]
-                if bx * bx + by * by + bz * bz <= r2:
-                    continue  # the robot is standing there
-                idx = lookup(key_origin, table, res, ix, iy, iz)
-                st = UNKNOWN if idx < 0 else state[idx]
-                if st == UNKNOWN:
-                    if e2 <= r2:
-                        return False  # unknown space inside the ball
-                    continue
-                if st == TSDF and mean[idx] + math.sqrt(e2) < need:
-                    return False
-    return True
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def near_tsdf(points, tolerance, key_origin, table, res, vs, state):
-    """Whether a TSDF voxel centre lies within ``tolerance`` of each point (N, 3)
-    (evaluation: the 3D coverage of :mod:`volexplore.coverage`)."""
-    n = points.shape[0]
-    out = np.zeros(n, dtype=np.bool_)
-    r = int(math.ceil(tolerance / vs + 0.5))
-    for q in prange(n):
-        out[q] = _near_tsdf_one(q, points, tolerance, key_origin, table, res, vs, state, r)
-    return out
-
-
-@njit(cache=True, error_model="numpy")
-def _near_tsdf_one(q, points, tolerance, key_origin, table, res, vs, state, r):
-    px, py, pz = points[q, 0], points[q, 1], points[q, 2]
-    cx = int(round(px / vs))
-    cy = int(round(py / vs))
-    cz = int(round(pz / vs))
-    t2 = tolerance * tolerance
-    for dz in range(-r, r + 1):
-        for dy in range(-r, r + 1):
-            for dx in range(-r, r + 1):
-                ex = (cx + dx) * vs - px
-                ey = (cy + dy) * vs - py
-                ez = (cz + dz) * vs - pz
-                if ex * ex + ey * ey + ez * ez > t2:
-                    continue
-                idx = lookup(key_origin, table, res, cx + dx, cy + dy, cz + dz)
-                if idx >= 0 and state[idx] == TSDF:
-                    return True
-    return False
-
-
-@njit(cache=True, error_model="numpy")
-def frontier_keys(key_origin, table, res, vs, state, lo, hi, planar):
-    """Packed keys (:func:`voxel_key`, with repeats) of the unseen voxels inside the
-    bounds that are face-adjacent to a seen-free voxel: the frontiers of Sec. V.  With
-    ``planar`` (the 2D slice) only in-layer neighbours count."""
-    out = np.empty(1024, dtype=np.int64)
-    n = 0
-    m = res - 1
-    steps = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
-    n_steps = 4 if planar else 6
-    nx, ny, nz = table.shape
-    for tx in range(nx):
-        for ty in range(ny):
-            for tz in range(nz):
-                slot = table[tx, ty, tz]
-                if slot < 0:
-                    continue
-                base = slot * res * res * res
-                for l in range(res * res * res):
-                    if state[base + l] != SEEN_FREE:
-                        continue
-                    ix = (tx + key_origin[0]) * res + (l & m)
-                    iy = (ty + key_origin[1]) * res + ((l // res) & m)
-                    iz = (tz + key_origin[2]) * res + l // (res * res)
-                    for s in range(n_steps):
-                        jx, jy, jz = ix + steps[s, 0], iy + steps[s, 1], iz + steps[s, 2]
-                        if not _in_bounds(lo, hi, jx * vs, jy * vs, jz * vs):
-                            continue
-                        idx = lookup(key_origin, table, res, jx, jy, jz)
-                        if idx >= 0 and state[idx] != UNKNOWN:
-                            continue
-                        if n == out.shape[0]:
-                            grown = np.empty(2 * n, dtype=np.int64)
-                            grown[:n] = out
-                            out = grown
-                        out[n] = voxel_key(jx, jy, jz)
-                        n += 1
-    return out[:n]

@@ -1,0 +1,61 @@
+"""The redesign into world, agent and evaluation (issue 10) is a pure refactor: the same
+seed and configuration give the same run, bit for bit.  The expected figures were
+computed by the code before it (commit 484fcb5): a short 2D run of the circles scene and
+a short 3D run of two generated rooms."""
+
+import hashlib
+
+import numpy as np
+import open3d as o3d
+
+import volexplore as vx
+from volexplore.config import config_from_dict
+from volexplore.runner import run_exploration
+
+
+def _box(lo, hi):
+    box = o3d.geometry.TriangleMesh.create_box(*(np.subtract(hi, lo)))
+    box.translate(lo)
+    return box
+
+
+def two_rooms():
+    """Two 3 x 4 m rooms joined by a 1 m door, 2 m walls, a crate (as in test_explore3d)."""
+    parts = [_box((0, 0, -0.1), (6, 4, 0)), _box((0, -0.1, 0), (6, 0, 2)), _box((0, 4, 0), (6, 4.1, 2)),
+             _box((-0.1, 0, 0), (0, 4, 2)), _box((6, 0, 0), (6.1, 4, 2)),
+             _box((2.95, 0, 0), (3.05, 1.5, 2)), _box((2.95, 2.5, 0), (3.05, 4, 2)), _box((0.8, 2.6, 0), (1.4, 3.2, 0.8))]
+    mesh = parts[0]
+    for p in parts[1:]:
+        mesh += p
+    return mesh
+
+
+def fingerprint(summary: dict) -> dict:
+    """The run's trajectory (as a hash of its float64 bytes) and exact map statistics."""
+    traj = np.array(summary["trajectory"], dtype=np.float64)
+    return {"steps": summary["steps"], "look_around_steps": summary["look_around_steps"],
+            "trajectory_sha256": hashlib.sha256(traj.tobytes()).hexdigest()[:16],
+            "entropy": summary["entropy"][-1], "tsdf_cells": summary["tsdf_cells"],
+            "seen_cells": summary["seen_cells"], "coverage": summary["coverage"],
+            "path_length_m": summary["path_length_m"], "min_clearance_m": summary["min_clearance_m"]}
+
+
+def test_a_short_2d_run_is_the_one_before_the_redesign():
+    config = config_from_dict({"seed": 3, "explore": {"max_steps": 30}})
+    out = run_exploration(vx.Scene.load("circles"), config, scene_label="circles", progress=False)
+    assert fingerprint(out) == {
+        "steps": 30, "look_around_steps": 7, "trajectory_sha256": "78abc6a420a48150",
+        "entropy": -19197.018260183206, "tsdf_cells": 5345, "seen_cells": 28465, "coverage": 0.7494786088721042,
+        "path_length_m": 10.5, "min_clearance_m": 0.3534463346004486}
+
+
+def test_a_short_3d_run_is_the_one_before_the_redesign():
+    config = config_from_dict({"seed": 1, "sensor": {"kind": "camera", "width": 160, "height": 120,
+                                                     "planning_scale": 0.25},
+                               "planner": {"horizon": 2, "max_horizon": 3}, "explore": {"max_steps": 40}})
+    out = run_exploration(vx.Scene.from_mesh(two_rooms(), "rooms"), config, scene_label="rooms", progress=False)
+    assert fingerprint(out) == {
+        "steps": 40, "look_around_steps": 32, "trajectory_sha256": "0677a60d8dc944f6",
+        "entropy": -602451.6640496422, "tsdf_cells": 141742, "seen_cells": 916442, "coverage": 0.7960805766507916,
+        "path_length_m": 2.8, "min_clearance_m": 0.3904670774936676}
+    assert out["bounds_from"] == "scene"

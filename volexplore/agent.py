@@ -1,0 +1,138 @@
+"""The agent: map, predictor, planner and frontier goals (Sec. V, Algorithm 1).
+
+Given a depth image and the pose it was taken from, the agent fuses it into its map;
+given its current pose, it returns the next motion.  It reads nothing but its own map:
+it never holds or imports the world (the simulated scene) or the evaluation
+(tests/test_architecture.py).  Its exploration bounds are an input (the runner's).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import Config
+from .frontier import build_navigator
+from .planner import Plan, build_planner
+from .predictor import build_predictor
+from .robot import T_BODY_CAMERA, MotionPrimitive, build_primitives
+from .sensors import Sensor
+from .tsdf import MapStatistics, build_tsdf
+
+
+@dataclass
+class Decision:
+    """The agent's next motion and why."""
+
+    primitive: MotionPrimitive | None  #: the motion to execute; None: no admissible motion
+    plan: Plan | None  #: the plan it came from; None for a look-around turn (no plan)
+    towards_frontier: bool = False  #: heading for a frontier goal (the tree found too little)
+
+
+class Agent:
+    """Map, predictor, planner and frontier navigator over one map.
+
+    Args:
+        config: the run's configuration (each component builds itself from its part).
+        sensor: the mapping sensor (the planner predicts with a reduced copy).
+        bounds: exploration bounds ``(lo (3,), hi (3,))``, world frame.
+        planar: a 2D run (row sensor, differential drive, one voxel layer).
+        slice_height: a planar map's voxel layer, m.
+    """
+
+    def __init__(self, config: Config, sensor: Sensor, bounds: tuple[np.ndarray, np.ndarray], planar: bool,
+                 slice_height: float | None = None) -> None:
+        self.config = config
+        self.sensor = sensor
+        self.planar = planar
+        self.bounds = bounds
+        self.T_body_sensor = T_BODY_CAMERA
+        self.tsdf = build_tsdf(config, slice_height=slice_height if planar else None)
+        self.predictor = build_predictor(config, self.tsdf, sensor, bounds)
+        self.primitives = build_primitives(config.motion, planar)
+        self.planner = build_planner(config, self.predictor, self.primitives, planar)
+        self.navigator = build_navigator(config, self.predictor, self.planner.primitives, planar)
+        self.seen_cells: list[int] = []  #: the map's seen cells after each integration
+        self._looking: list[MotionPrimitive] = []
+
+    def start(self, T_world_body: np.ndarray) -> None:
+        """The robot stands at ``T_world_body`` (world from body): its ball is free space."""
+        self.tsdf.mark_free(T_world_body[:3, 3], self.config.robot.radius)
+
+    def integrate(self, depth: np.ndarray, T_world_sensor: np.ndarray) -> MapStatistics:
+        """Fuse a depth reading taken at ``T_world_sensor`` (world from sensor) into the map
+        (eq. 6-11); returns the map's statistics after it."""
+        self.tsdf.integrate(depth, self.sensor, T_world_sensor)
+        stats = self.tsdf.statistics()
+        self.seen_cells.append(stats.seen_cells)
+        return stats
+
+    def moved(self, along: np.ndarray) -> None:
+        """The robot went through body poses ``along`` (K, 4, 4), world from body: its ball
+        was free all the way, and its end is no frontier goal any more."""
+        self.tsdf.mark_free(along[:, :3, 3], self.config.robot.radius)
+        if self.navigator is not None:
+            self.navigator.visit(along[-1, :3, 3])
+
+    def look_around(self) -> list[MotionPrimitive]:
+        """The start's look-around, in the order it is executed: a full turn in place in 2D;
+        in 3D a full turn at each of three tilts: two tilts up (about 40 degrees with the
+        default pitch rate), level, two tilts down, and back.  With a 45 degree vertical field
+        of view that shows every direction from -62 to +62 degrees of elevation, which covers
+        the voxels next to the robot's ball that its first motions sweep.  It stops as soon
+        as a motion that moves the robot is admissible."""
+        by_name = {p.name: p for p in self.primitives}
+        turn = [p for p in self.primitives if p.length == 0.0 and p.omega[2] > 0.0]
+        if not turn:
+            return []
+        yaw = turn[0]
+        full_turn = [yaw] * int(math.ceil(2.0 * math.pi / (yaw.omega[2] * yaw.duration)))
+        if self.planar or "pitch_up" not in by_name:
+            return full_turn
+        up, down = by_name["pitch_up"], by_name["pitch_down"]
+        return [up, up] + full_turn + [down, down] + full_turn + [down, down] + full_turn + [up, up]
+
+    def begin_look_around(self) -> None:
+        """Queue the look-around turns before the first motion (``explore.look_around``)."""
+        self._looking = self.look_around()
+
+    def next_motion(self, T_world_body: np.ndarray) -> Decision:
+        """The next motion from ``T_world_body`` (world from body)."""
+        if self._looking and not self.can_move(T_world_body):
+            # Look around before the first motion (no plan: the step is a fixed turn).
+            return Decision(self._looking.pop(0), None)
+        self._looking = []
+        plan = self.planner.plan(T_world_body)  # Algorithm 1, lines 1-21
+        if plan.first_step is None:
+            return Decision(None, plan)
+        if self.navigator is not None and (plan.best_value <= self.config.planner.info_min or self.stalled()):
+            # Nothing worth seeing within the tree's reach (or what it promises does
+            # not materialise): head for the nearest frontier.
+            step_to_goal = self.navigator.first_step(plan, self.tsdf.frontiers(*self.bounds))
+            if step_to_goal is not None:
+                return Decision(step_to_goal, plan, towards_frontier=True)
+        return Decision(plan.first_step, plan)
+
+    def can_move(self, T_world_body: np.ndarray) -> bool:
+        """Whether some primitive that moves the robot is admissible from ``T_world_body``."""
+        n = self.config.planner.collision_samples
+        body = T_world_body[:3, 3]
+        self.predictor.refresh()
+        for primitive in self.primitives:
+            if primitive.length > 0.0:
+                along = primitive.poses(T_world_body, n)[:, :3, 3]
+                if self.predictor.known_free(along, self.config.robot.radius, body=body).all():
+                    return True
+        return False
+
+    def stalled(self) -> bool:
+        """The map's seen cells grew by less than ``frontier.stall_gain`` (a fraction) over
+        the last ``frontier.stall_steps`` integrations: the tree keeps choosing views that do
+        not add to the map (unseen voxels it predicts visible that the sensor never reaches)."""
+        f = self.config.frontier
+        if len(self.seen_cells) <= f.stall_steps:
+            return False
+        now, before = self.seen_cells[-1], self.seen_cells[-1 - f.stall_steps]
+        return now - before < f.stall_gain * now

@@ -1,0 +1,163 @@
+"""Map queries: the collision check of robot positions (Sec. VI), the near-surface test
+of the coverage, and the frontier voxels (Sec. V)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .voxels import SEEN_FREE, TSDF, UNKNOWN, block_shift, in_bounds, lookup, voxel_key
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, body, strict):
+    """Collision check of robot positions against the map (Sec. VI).
+
+    A position ``p`` inside the bounds is admissible when every voxel of the robot's
+    ball (centre within ``radius`` of ``p``) is known, and the map leaves the robot its
+    radius: for each voxel ``v`` at distance ``e`` from ``p`` that holds a TSDF mean
+    ``mu_v`` (the normal-corrected signed distance to the surface), ``mu_v + e >= radius``.
+    A voxel seen free (beyond ``trunc_pos`` = radius + safety margin in front of every
+    surface seen through it) passes; an unknown voxel, or a voxel with no block, fails:
+    unknown space is never admissible.  Why ``mu_v + e``: if the nearest surface is
+    ``D >= radius`` from ``p``, every voxel has ``mu_v >= D - e >= radius - e`` (triangle
+    inequality), so all pass; if ``D < radius``, a voxel on the segment from ``p`` to the
+    nearest surface point has ``mu_v + e <= D`` and fails.  So for an exact signed
+    distance the rule is the clearance test itself, up to the sampling by voxel centres,
+    and it does not depend on where the surface lies between centres.  Voxels just
+    outside the ball (up to half a voxel diagonal beyond the radius) are tested the same
+    way when they are known: a surface can lie between a voxel centre inside the ball and
+    one outside it.  Voxels inside the robot's current ball (radius around ``body``)
+    are exempt: it stands there.
+
+    With ``strict``, the margin also covers the sampling of the ball by voxel centres:
+    ``mu_v + e >= radius + 2 s^2 / radius`` with ``s`` half a voxel diagonal (in the
+    layer's plane in 2D), the second-order excess of ``mu_v + e`` over the true distance
+    for a voxel centre up to ``s`` off the segment towards a point-like obstacle."""
+    n = points.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    planar = layer_z == layer_z
+    s = (0.5 * math.sqrt(2.0) if planar else 0.5 * math.sqrt(3.0)) * vs
+    reach = radius + s
+    need = radius + (2.0 * s * s / radius if strict else 0.0)
+    r = int(math.ceil(reach / vs))
+    for q in prange(n):
+        out[q] = _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r,
+                                reach, need, body)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, reach, need,
+                   body):
+    px, py, pz = points[q, 0], points[q, 1], points[q, 2]
+    planar = layer_z == layer_z
+    if planar:
+        pz = layer_z
+    if not in_bounds(lo, hi, px, py, pz):
+        return False
+    cx = int(round(px / vs))
+    cy = int(round(py / vs))
+    cz = int(round(pz / vs))
+    r2 = radius * radius
+    reach2 = reach * reach
+    rz = 0 if planar else r
+    for dz in range(-rz, rz + 1):
+        for dy in range(-r, r + 1):
+            for dx in range(-r, r + 1):
+                ix, iy, iz = cx + dx, cy + dy, cz + dz
+                ex = ix * vs - px
+                ey = iy * vs - py
+                ez = iz * vs - pz
+                e2 = ex * ex + ey * ey + ez * ez
+                if e2 > reach2:
+                    continue
+                bx = ix * vs - body[0]
+                by = iy * vs - body[1]
+                bz = 0.0 if planar else iz * vs - body[2]
+                if bx * bx + by * by + bz * bz <= r2:
+                    continue  # the robot is standing there
+                idx = lookup(key_origin, table, res, ix, iy, iz)
+                st = UNKNOWN if idx < 0 else state[idx]
+                if st == UNKNOWN:
+                    if e2 <= r2:
+                        return False  # unknown space inside the ball
+                    continue
+                if st == TSDF and mean[idx] + math.sqrt(e2) < need:
+                    return False
+    return True
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def near_tsdf(points, tolerance, key_origin, table, res, vs, state):
+    """Whether a TSDF voxel centre lies within ``tolerance`` of each point (N, 3)
+    (evaluation: the 3D coverage of :mod:`volexplore.coverage`)."""
+    n = points.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    r = int(math.ceil(tolerance / vs + 0.5))
+    for q in prange(n):
+        out[q] = _near_tsdf_one(q, points, tolerance, key_origin, table, res, vs, state, r)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _near_tsdf_one(q, points, tolerance, key_origin, table, res, vs, state, r):
+    px, py, pz = points[q, 0], points[q, 1], points[q, 2]
+    cx = int(round(px / vs))
+    cy = int(round(py / vs))
+    cz = int(round(pz / vs))
+    t2 = tolerance * tolerance
+    for dz in range(-r, r + 1):
+        for dy in range(-r, r + 1):
+            for dx in range(-r, r + 1):
+                ex = (cx + dx) * vs - px
+                ey = (cy + dy) * vs - py
+                ez = (cz + dz) * vs - pz
+                if ex * ex + ey * ey + ez * ez > t2:
+                    continue
+                idx = lookup(key_origin, table, res, cx + dx, cy + dy, cz + dz)
+                if idx >= 0 and state[idx] == TSDF:
+                    return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
+def frontier_keys(key_origin, table, res, vs, state, lo, hi, planar):
+    """Packed keys (:func:`voxel_key`, with repeats) of the unseen voxels inside the
+    bounds that are face-adjacent to a seen-free voxel: the frontiers of Sec. V.  With
+    ``planar`` (the 2D slice) only in-layer neighbours count."""
+    out = np.empty(1024, dtype=np.int64)
+    n = 0
+    m = res - 1
+    steps = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+    n_steps = 4 if planar else 6
+    nx, ny, nz = table.shape
+    for tx in range(nx):
+        for ty in range(ny):
+            for tz in range(nz):
+                slot = table[tx, ty, tz]
+                if slot < 0:
+                    continue
+                base = slot * res * res * res
+                for l in range(res * res * res):
+                    if state[base + l] != SEEN_FREE:
+                        continue
+                    ix = (tx + key_origin[0]) * res + (l & m)
+                    iy = (ty + key_origin[1]) * res + ((l // res) & m)
+                    iz = (tz + key_origin[2]) * res + l // (res * res)
+                    for s in range(n_steps):
+                        jx, jy, jz = ix + steps[s, 0], iy + steps[s, 1], iz + steps[s, 2]
+                        if not in_bounds(lo, hi, jx * vs, jy * vs, jz * vs):
+                            continue
+                        idx = lookup(key_origin, table, res, jx, jy, jz)
+                        if idx >= 0 and state[idx] != UNKNOWN:
+                            continue
+                        if n == out.shape[0]:
+                            grown = np.empty(2 * n, dtype=np.int64)
+                            grown[:n] = out
+                            out = grown
+                        out[n] = voxel_key(jx, jy, jz)
+                        n += 1
+    return out[:n]

@@ -1,0 +1,69 @@
+"""Voxel states, packed voxel keys and map look-ups: the one place the map's layout
+is spelled out, used by the map (:mod:`volexplore.tsdf`), the prediction and the map
+queries (collision, frontiers, the coverage's near-surface test).
+
+Layout (Open3D's voxel block grid): a block of ``res^3`` voxels per buffer slot; the flat
+index of voxel ``(x, y, z)`` in its block is ``slot * res^3 + z * res^2 + y * res + x``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# Voxel states (GaussianTSDF's VoxelState): never observed, seen free (beyond trunc_pos in
+# front of every surface seen through it), holding a TSDF estimate (eq. 6-11).
+UNKNOWN = np.uint8(0)
+SEEN_FREE = np.uint8(1)
+TSDF = np.uint8(2)
+
+KEY_OFFSET = 1 << 20  # voxel indices are packed into one int64 key, 21 bits per axis
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def voxel_key(ix, iy, iz):
+    return ((ix + KEY_OFFSET) << 42) | ((iy + KEY_OFFSET) << 21) | (iz + KEY_OFFSET)
+
+
+def unpack_voxel_keys(keys: np.ndarray) -> np.ndarray:
+    """The voxel indices (N, 3) int64 of packed keys (:func:`voxel_key`)."""
+    keys = np.asarray(keys, dtype=np.int64)
+    mask = (1 << 21) - 1
+    return np.stack([(keys >> 42) & mask, (keys >> 21) & mask, keys & mask], axis=1) - KEY_OFFSET
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def block_shift(res):
+    """log2 of the (power-of-two) block resolution."""
+    k = 0
+    while (1 << k) < res:
+        k += 1
+    return k
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def block_slot(key_origin, table, res, ix, iy, iz):
+    """Buffer slot of the block holding voxel (ix, iy, iz), or -1 where it does not exist."""
+    sh = block_shift(res)
+    tx = (ix >> sh) - key_origin[0]  # arithmetic shift: floor division by res
+    ty = (iy >> sh) - key_origin[1]
+    tz = (iz >> sh) - key_origin[2]
+    if tx < 0 or ty < 0 or tz < 0 or tx >= table.shape[0] or ty >= table.shape[1] or tz >= table.shape[2]:
+        return -1
+    return table[tx, ty, tz]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def lookup(key_origin, table, res, ix, iy, iz):
+    """Flat buffer index of voxel (ix, iy, iz), or -1 where its block does not exist."""
+    buf = block_slot(key_origin, table, res, ix, iy, iz)
+    if buf < 0:
+        return -1
+    m = res - 1
+    return ((buf * res + (iz & m)) * res + (iy & m)) * res + (ix & m)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def in_bounds(lo, hi, x, y, z):
+    return lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2]
+
