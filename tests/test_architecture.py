@@ -123,3 +123,11 @@ def test_no_module_imports_a_private_name_of_another():
 
 def test_config_imports_nothing_of_the_algorithm():
     assert closure("config") <= {"errors"}
+
+
+def test_every_subpackage_is_installed():
+    """pyproject.toml lists each package explicitly: a new subpackage must be added there."""
+    text = (PACKAGE.parent / "pyproject.toml").read_text()
+    for init in PACKAGE.rglob("__init__.py"):
+        name = ".".join(init.parent.relative_to(PACKAGE.parent).parts)
+        assert f'"{name}"' in text, f"{name} is missing from [tool.setuptools] packages"
