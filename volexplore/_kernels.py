@@ -483,7 +483,10 @@ def integrate_blocks(kind, params, rot, trans, depth2d, factors, keys, block_mod
     projective ``h`` of an oblique ray overstates the distance to the surface by ``1 / c``;
     truncating ``h`` itself made the negative band only ``c trunc_neg`` thick, which left
     floors seen at grazing angles without an updated voxel below their zero crossing.
-    ``zeta^2`` is kept unscaled (the variance of ``h``, at least that of ``d``).
+    ``zeta^2`` is kept unscaled (the variance of ``h``, at least that of ``d``).  The part of
+    the band beyond ``trunc_neg`` along the ray (``h <= -trunc_neg < d``) does not take voxels
+    that a ray has already passed (seen free): behind the end of an obliquely seen face (a
+    door frame, a wall's corner) the widened band would reach into free space.
     """
     for b in prange(keys.shape[0]):
         _integrate_block(b, kind, params, rot, trans, depth2d, factors, keys, block_mode, block_depth, flat_base, mean,
@@ -549,8 +552,8 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, factors, keys, block_
                         state[idx] = SEEN_FREE
                     continue
                 dk = hk * incidence_at(kind, factors, u, v)  # normal-corrected: perpendicular to the surface
-                if dk <= -trunc_neg:
-                    continue
+                if dk <= -trunc_neg or (hk <= -trunc_neg and state[idx] == SEEN_FREE):
+                    continue  # behind the band; or in its widened part, where a ray already passed
                 meas_prec = 1.0 / tapered(zeta2, dk, trunc_neg, taper_eps)
                 if state[idx] != TSDF:
                     # First observation initialises the voxel with the measurement.

@@ -77,8 +77,8 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block
     """March one ray through the map (3D DDA).  Returns (depth, kind): the expected
     surface of eq. (12)-(13) (precision-weighted Laplace estimate over the run of
     TSDF voxels around the first zero crossing of the mean), a frontier (the first
-    unseen voxel at or beyond the minimum range: a surface with mean 0, Sec. V),
-    or no return."""
+    unseen voxel at or beyond the minimum range: a surface with mean 0, Sec. V), or no
+    return."""
     planar = layer_z == layer_z  # the 2D slice: rays stay in their layer
     ix = int(round(ox / vs))
     iy = int(round(oy / vs))
@@ -96,7 +96,7 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block
     sh = _shift(res)
     m = res - 1
     nx, ny, nz = table.shape
-    sum_w = 0.0
+    sum_w = 0.0  # eq. (13) over the run of TSDF voxels around the crossing
     sum_wr = 0.0
     crossed = False
     z_cross = 0.0
@@ -218,6 +218,8 @@ def predict_depths(kind, params, rays, poses, key_origin, table, block_free, res
     inside the exploration bounds (block coordinates ``block_lo + [0, block_n)``), are
     listed per view as linear indices into that box of blocks.
 
+    ``incidence_floor`` 0 means the map is not normal-corrected: every factor is 1.
+
     Returns ``depth (P, R)`` (NaN = no return), ``ret_kind (P, R)``, ``factors (P, R)``,
     ``blocks (P, max_blocks)`` and ``num_blocks (P,)``."""
     n_views = poses.shape[0]
@@ -262,8 +264,9 @@ def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res
     img_h, img_w = (int(params[5]), int(params[4])) if kind == PINHOLE else (1, n_rays)
     img = depth[v].reshape(img_h, img_w)
     for j in range(n_rays):
-        factors[v, j] = _incidence_one(kind, params, img, j // img_w, j % img_w, params[0] if kind == PINHOLE
-                                       else 1.0 / params[1], vs, incidence_floor, 0.0)  # noise-free prediction
+        if incidence_floor > 0.0:  # 0: the map keeps eq. (7) as printed (factor 1)
+            factors[v, j] = _incidence_one(kind, params, img, j // img_w, j % img_w, params[0] if kind == PINHOLE
+                                           else 1.0 / params[1], vs, incidence_floor, 0.0)  # noise-free
     for j in range(n_rays):
         d = depth[v, j]
         if d != d:
@@ -648,31 +651,32 @@ def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo,
 
     A position ``p`` inside the bounds is admissible when every voxel of the robot's
     ball (centre within ``radius`` of ``p``) is known, and the map leaves the robot its
-    radius: for each voxel ``v`` at distance ``e`` from ``p`` that holds a TSDF mean
-    ``mu_v`` (the normal-corrected signed distance to the surface), ``mu_v + e >= radius``.
-    A voxel seen free (beyond ``trunc_pos`` = radius + safety margin in front of every
-    surface seen through it) passes; an unknown voxel, or a voxel with no block, fails:
-    unknown space is never admissible.  Why ``mu_v + e``: if the nearest surface is
-    ``D >= radius`` from ``p``, every voxel has ``mu_v >= D - e >= radius - e`` (triangle
-    inequality), so all pass; if ``D < radius``, a voxel on the segment from ``p`` to the
-    nearest surface point has ``mu_v + e <= D`` and fails.  So for an exact signed
-    distance the rule is the clearance test itself, up to the sampling by voxel centres,
-    and it does not depend on where the surface lies between centres.  Voxels just
-    outside the ball (up to half a voxel diagonal beyond the radius) are tested the same
-    way when they are known: a surface can lie between a voxel centre inside the ball and
-    one outside it.  Voxels inside the robot's current ball (radius around ``body``)
-    are exempt: it stands there.
+    radius.  An unknown voxel inside the ball, or one with no block, fails: unknown
+    space is never admissible.  A voxel seen free (beyond ``trunc_pos`` = radius + safety
+    margin in front of every surface seen through it) passes.  A TSDF voxel ``v`` at
+    distance ``e`` from ``p`` with mean ``mu_v``: in front of a surface (``mu_v > 0``) it
+    says the surface is at least ``mu_v`` from it, so it passes if ``mu_v + e >= need``;
+    behind one (``mu_v <= 0``) only its sign is trusted (a projective or widened negative
+    band overstates how deep it is), so it passes if ``e >= need``: the voxel lies outside
+    the ball.  Why ``mu_v + e``: if the nearest surface is ``D >= radius`` from ``p``, every
+    voxel in front of it has ``mu_v >= D - e``, so all pass; if ``D < radius``, the voxels
+    on the segment from ``p`` to the nearest surface point have ``mu_v + e <= D`` in front
+    of it and ``e < D`` behind it, and fail.  For an exact signed distance the rule is the
+    clearance test itself at any position, not only at voxel centres.  Voxels up to half
+    a voxel diagonal outside the ball are tested the same way when they are known (a
+    surface can lie between a voxel centre inside the ball and one outside it).  Voxels
+    inside the robot's current ball (radius around ``body``) are exempt: it stands there.
 
-    With ``strict``, the margin also covers the sampling of the ball by voxel centres:
-    ``mu_v + e >= radius + 2 s^2 / radius`` with ``s`` half a voxel diagonal (in the
-    layer's plane in 2D), the second-order excess of ``mu_v + e`` over the true distance
-    for a voxel centre up to ``s`` off the segment towards a point-like obstacle."""
+    ``need`` is the radius (plain rule); with ``strict`` (3D) it adds the sampling margin
+    ``2 s^2 / radius`` with ``s`` half a voxel diagonal, the second-order excess of
+    ``mu_v + e`` over the true distance for a voxel centre up to ``s`` off the segment
+    towards a point-like obstacle."""
     n = points.shape[0]
     out = np.zeros(n, dtype=np.bool_)
     planar = layer_z == layer_z
     s = (0.5 * math.sqrt(2.0) if planar else 0.5 * math.sqrt(3.0)) * vs
     reach = radius + s
-    need = radius + (2.0 * s * s / radius if strict else 0.0)
+    need = radius + 2.0 * s * s / radius if strict else radius
     r = int(math.ceil(reach / vs))
     for q in prange(n):
         out[q] = _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r,
@@ -716,8 +720,13 @@ def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, l
                     if e2 <= r2:
                         return False  # unknown space inside the ball
                     continue
-                if st == TSDF and mean[idx] + math.sqrt(e2) < need:
-                    return False
+                if st == TSDF:
+                    mu = mean[idx]
+                    e = math.sqrt(e2)
+                    # In front of a surface: it is at least mu away (mu + e >= need).  Behind one,
+                    # only the sign is trusted: the voxel must lie outside the needed radius.
+                    if (mu + e < need) if mu > 0.0 else (e < need):
+                        return False
     return True
 
 

@@ -96,6 +96,9 @@ class MapConfig:
     #: smallest incidence factor of the normal-corrected distance (GaussianTSDF's
     #: ``incidence_floor``): the negative band reaches at most trunc_neg / incidence_floor along a ray
     incidence_floor: float = 0.25
+    #: store the normal-corrected distance (GaussianTSDF's ``normal_corrected``); default: in 3D
+    #: yes, in the 2D slice no (eq. 7 as printed)
+    normal_corrected: bool | None = None
     block_resolution: int = 8
 
     def __post_init__(self) -> None:
@@ -308,7 +311,8 @@ def build_tsdf(config: Config, slice_height: float | None = None):
     trunc_pos = r.radius + r.safety_margin if m.trunc_pos is None else m.trunc_pos
     try:
         return GaussianTSDF(m.voxel_size, trunc_pos=trunc_pos, trunc_neg=m.trunc_neg, taper_eps=m.taper_eps,
-                            incidence_floor=m.incidence_floor, block_resolution=m.block_resolution,
+                            incidence_floor=m.incidence_floor, normal_corrected=m.normal_corrected,
+                            block_resolution=m.block_resolution,
                             slice_height=slice_height)
     except ValueError as exc:
         raise ConfigError(f"map: {exc}") from exc

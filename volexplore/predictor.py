@@ -77,7 +77,7 @@ class MeasurementPredictor:
         self.block_lo = np.floor(np.floor(self.lo / vs) / res).astype(np.int64)
         self.block_n = np.floor(np.ceil(self.hi / vs) / res).astype(np.int64) - self.block_lo + 1
         # Blocks per view are bounded by the band samples (one per voxel along each ray).
-        band = tsdf.trunc_pos + tsdf.trunc_neg / tsdf.incidence_floor
+        band = tsdf.trunc_pos + tsdf.trunc_neg / (tsdf.incidence_floor if tsdf.normal_corrected else 1.0)
         samples = int(math.ceil(band * np.linalg.norm(self.rays, axis=1).max() / vs)) + 2
         self.max_blocks = int(min(np.prod(self.block_n), len(self.rays) * samples))
         self.voxels_per_block = res ** 2 if tsdf.slice_height is not None else res ** 3
@@ -100,7 +100,8 @@ class MeasurementPredictor:
         depth, kind, factors, blocks, num_blocks = P.predict_depths(
             self.kind, self.params, self.rays, poses, view.key_origin, view.table, view.block_free,
             view.block_resolution, view.voxel_size, view.mean, view.precision, view.state, self.lo, self.hi,
-            self.sensor.min_range, self.sensor.max_range, t.trunc_pos, t.trunc_neg, t.incidence_floor, layer_z,
+            self.sensor.min_range, self.sensor.max_range, t.trunc_pos, t.trunc_neg,
+            t.incidence_floor if t.normal_corrected else 0.0, layer_z,
             self.block_lo,
             self.block_n, self.max_blocks)
         # Each view may write at most every voxel of its blocks: the result is allocated for

@@ -125,6 +125,10 @@ class GaussianTSDF:
             eq. (7), so that the negative band is ``trunc_neg`` thick at any incidence
             (:func:`volexplore._kernels.integrate_blocks`).  Along a grazing ray the band
             reaches at most ``trunc_neg / incidence_floor``; default 0.25 (four times ``trunc_neg``).
+        normal_corrected: whether the map stores the normal-corrected distance (above) or
+            eq. (7)'s ``h`` as printed (incidence factor 1); default: corrected in 3D, as
+            printed in the 2D slice mode (there the widened band cast negative shadows past
+            door frames into free space, see the README).
         block_resolution: voxels per block edge.
         slice_height: if given, the map is the paper's 2D slice: only the voxel
             layer containing this height is updated.
@@ -145,6 +149,7 @@ class GaussianTSDF:
         taper_eps: float | None = None,
         depth_jump: float | None = None,
         incidence_floor: float = 0.25,
+        normal_corrected: bool | None = None,
         block_resolution: int = 8,
         slice_height: float | None = None,
         initial_blocks: int = 4096,
@@ -166,6 +171,7 @@ class GaussianTSDF:
                 f"taper_eps must satisfy 0 <= taper_eps < trunc_neg ({self.trunc_neg}), got {self.taper_eps!r}"
             )
         self.depth_jump = check_number("depth_jump", 2.0 * self.voxel_size if depth_jump is None else depth_jump)
+        self.normal_corrected = (slice_height is None) if normal_corrected is None else bool(normal_corrected)
         self.incidence_floor = check_number("incidence_floor", incidence_floor)
         if self.incidence_floor > 1.0:
             raise InputError(f"incidence_floor must be in (0, 1], got {incidence_floor!r}")
@@ -369,8 +375,11 @@ class GaussianTSDF:
         depth2d = depth.reshape(1, -1) if kind == K.ROW else depth
         # The incidence of every ray on its surface (the negative band is measured perpendicular
         # to it), then per-tile depth bounds (+inf rays count as returns at the maximum range).
-        factors = K.incidence_factors(kind, params, depth2d, self.voxel_size, self.incidence_floor,
-                                      float(sensor.noise_coeff))
+        if self.normal_corrected:
+            factors = K.incidence_factors(kind, params, depth2d, self.voxel_size, self.incidence_floor,
+                                          float(sensor.noise_coeff))
+        else:
+            factors = np.ones(depth2d.shape, dtype=np.float32)  # eq. (7) as printed
         tiles = K.depth_tiles(depth2d, factors, float(sensor.max_range))
         z_max = float(tiles[1].max())
         if z_max == -math.inf:
@@ -649,6 +658,7 @@ class GaussianTSDF:
         return {
             "voxel_size": self.voxel_size, "trunc_pos": self.trunc_pos, "trunc_neg": self.trunc_neg,
             "taper_eps": self.taper_eps, "depth_jump": self.depth_jump, "incidence_floor": self.incidence_floor,
+            "normal_corrected": self.normal_corrected,
             "block_resolution": self.block_resolution, "slice_height": self.slice_height,
             "depth_min": self.depth_min, "noise_coeff": self.noise_coeff, "noise_model": self.noise_model,
         }
