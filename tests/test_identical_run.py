@@ -1,7 +1,8 @@
 """The redesign into world, agent and evaluation (issue 10) is a pure refactor: the same
 seed and configuration give the same run, bit for bit.  The expected figures were
-computed by the code before it (commit 484fcb5): a short 2D run of the circles scene and
-a short 3D run of two generated rooms."""
+computed by the code before it (main at ce5df87, whose 2D slice keeps eq. 7 as printed;
+the branch matched 484fcb5 the same way before merging it): a short 2D run of the
+circles scene and a short 3D run of two generated rooms."""
 
 import hashlib
 
@@ -44,9 +45,9 @@ def test_a_short_2d_run_is_the_one_before_the_redesign():
     config = config_from_dict({"seed": 3, "explore": {"max_steps": 30}})
     out = run_exploration(vx.Scene.load("circles"), config, scene_label="circles", progress=False)
     assert fingerprint(out) == {
-        "steps": 30, "look_around_steps": 7, "trajectory_sha256": "78abc6a420a48150",
-        "entropy": -19197.018260183206, "tsdf_cells": 5345, "seen_cells": 28465, "coverage": 0.7494786088721042,
-        "path_length_m": 10.5, "min_clearance_m": 0.3534463346004486}
+        "steps": 30, "look_around_steps": 7, "trajectory_sha256": "62f54559c7647c76",
+        "entropy": -16729.423220098226, "tsdf_cells": 4795, "seen_cells": 27569, "coverage": 0.7428837156868271,
+        "path_length_m": 9.0, "min_clearance_m": 0.42485934495925903}
 
 
 def test_a_short_3d_run_is_the_one_before_the_redesign():
@@ -56,6 +57,6 @@ def test_a_short_3d_run_is_the_one_before_the_redesign():
     out = run_exploration(vx.Scene.from_mesh(two_rooms(), "rooms"), config, scene_label="rooms", progress=False)
     assert fingerprint(out) == {
         "steps": 40, "look_around_steps": 32, "trajectory_sha256": "0677a60d8dc944f6",
-        "entropy": -602451.6640496422, "tsdf_cells": 141742, "seen_cells": 916442, "coverage": 0.7960805766507916,
+        "entropy": -601764.9774779533, "tsdf_cells": 141565, "seen_cells": 916312, "coverage": 0.7960483974771528,
         "path_length_m": 2.8, "min_clearance_m": 0.3904670774936676}
     assert out["bounds_from"] == "scene"

@@ -27,8 +27,8 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block
     """March one ray through the map (3D DDA).  Returns (depth, kind): the expected
     surface of eq. (12)-(13) (precision-weighted Laplace estimate over the run of
     TSDF voxels around the first zero crossing of the mean), a frontier (the first
-    unseen voxel at or beyond the minimum range: a surface with mean 0, Sec. V),
-    or no return."""
+    unseen voxel at or beyond the minimum range: a surface with mean 0, Sec. V), or no
+    return."""
     planar = layer_z == layer_z  # the 2D slice: rays stay in their layer
     ix = int(round(ox / vs))
     iy = int(round(oy / vs))
@@ -46,7 +46,7 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block
     sh = block_shift(res)
     m = res - 1
     nx, ny, nz = table.shape
-    sum_w = 0.0
+    sum_w = 0.0  # eq. (13) over the run of TSDF voxels around the crossing
     sum_wr = 0.0
     crossed = False
     z_cross = 0.0
@@ -168,6 +168,8 @@ def predict_depths(kind, params, rays, poses, key_origin, table, block_free, res
     inside the exploration bounds (block coordinates ``block_lo + [0, block_n)``), are
     listed per view as linear indices into that box of blocks.
 
+    ``incidence_floor`` 0 means the map is not normal-corrected: every factor is 1.
+
     Returns ``depth (P, R)`` (NaN = no return), ``ret_kind (P, R)``, ``factors (P, R)``,
     ``blocks (P, max_blocks)`` and ``num_blocks (P,)``."""
     n_views = poses.shape[0]
@@ -212,8 +214,9 @@ def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res
     img_h, img_w = (int(params[5]), int(params[4])) if kind == PINHOLE else (1, n_rays)
     img = depth[v].reshape(img_h, img_w)
     for j in range(n_rays):
-        factors[v, j] = incidence_one(kind, params, img, j // img_w, j % img_w, params[0] if kind == PINHOLE
-                                       else 1.0 / params[1], vs, incidence_floor, 0.0)  # noise-free prediction
+        if incidence_floor > 0.0:  # 0: the map keeps eq. (7) as printed (factor 1)
+            factors[v, j] = incidence_one(kind, params, img, j // img_w, j % img_w, params[0] if kind == PINHOLE
+                                          else 1.0 / params[1], vs, incidence_floor, 0.0)  # noise-free
     for j in range(n_rays):
         d = depth[v, j]
         if d != d:

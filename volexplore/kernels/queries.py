@@ -17,31 +17,32 @@ def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo,
 
     A position ``p`` inside the bounds is admissible when every voxel of the robot's
     ball (centre within ``radius`` of ``p``) is known, and the map leaves the robot its
-    radius: for each voxel ``v`` at distance ``e`` from ``p`` that holds a TSDF mean
-    ``mu_v`` (the normal-corrected signed distance to the surface), ``mu_v + e >= radius``.
-    A voxel seen free (beyond ``trunc_pos`` = radius + safety margin in front of every
-    surface seen through it) passes; an unknown voxel, or a voxel with no block, fails:
-    unknown space is never admissible.  Why ``mu_v + e``: if the nearest surface is
-    ``D >= radius`` from ``p``, every voxel has ``mu_v >= D - e >= radius - e`` (triangle
-    inequality), so all pass; if ``D < radius``, a voxel on the segment from ``p`` to the
-    nearest surface point has ``mu_v + e <= D`` and fails.  So for an exact signed
-    distance the rule is the clearance test itself, up to the sampling by voxel centres,
-    and it does not depend on where the surface lies between centres.  Voxels just
-    outside the ball (up to half a voxel diagonal beyond the radius) are tested the same
-    way when they are known: a surface can lie between a voxel centre inside the ball and
-    one outside it.  Voxels inside the robot's current ball (radius around ``body``)
-    are exempt: it stands there.
+    radius.  An unknown voxel inside the ball, or one with no block, fails: unknown
+    space is never admissible.  A voxel seen free (beyond ``trunc_pos`` = radius + safety
+    margin in front of every surface seen through it) passes.  A TSDF voxel ``v`` at
+    distance ``e`` from ``p`` with mean ``mu_v``: in front of a surface (``mu_v > 0``) it
+    says the surface is at least ``mu_v`` from it, so it passes if ``mu_v + e >= need``;
+    behind one (``mu_v <= 0``) only its sign is trusted (a projective or widened negative
+    band overstates how deep it is), so it passes if ``e >= need``: the voxel lies outside
+    the ball.  Why ``mu_v + e``: if the nearest surface is ``D >= radius`` from ``p``, every
+    voxel in front of it has ``mu_v >= D - e``, so all pass; if ``D < radius``, the voxels
+    on the segment from ``p`` to the nearest surface point have ``mu_v + e <= D`` in front
+    of it and ``e < D`` behind it, and fail.  For an exact signed distance the rule is the
+    clearance test itself at any position, not only at voxel centres.  Voxels up to half
+    a voxel diagonal outside the ball are tested the same way when they are known (a
+    surface can lie between a voxel centre inside the ball and one outside it).  Voxels
+    inside the robot's current ball (radius around ``body``) are exempt: it stands there.
 
-    With ``strict``, the margin also covers the sampling of the ball by voxel centres:
-    ``mu_v + e >= radius + 2 s^2 / radius`` with ``s`` half a voxel diagonal (in the
-    layer's plane in 2D), the second-order excess of ``mu_v + e`` over the true distance
-    for a voxel centre up to ``s`` off the segment towards a point-like obstacle."""
+    ``need`` is the radius (plain rule); with ``strict`` (3D) it adds the sampling margin
+    ``2 s^2 / radius`` with ``s`` half a voxel diagonal, the second-order excess of
+    ``mu_v + e`` over the true distance for a voxel centre up to ``s`` off the segment
+    towards a point-like obstacle."""
     n = points.shape[0]
     out = np.zeros(n, dtype=np.bool_)
     planar = layer_z == layer_z
     s = (0.5 * math.sqrt(2.0) if planar else 0.5 * math.sqrt(3.0)) * vs
     reach = radius + s
-    need = radius + (2.0 * s * s / radius if strict else 0.0)
+    need = radius + 2.0 * s * s / radius if strict else radius
     r = int(math.ceil(reach / vs))
     for q in prange(n):
         out[q] = _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r,
@@ -85,8 +86,13 @@ def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, l
                     if e2 <= r2:
                         return False  # unknown space inside the ball
                     continue
-                if st == TSDF and mean[idx] + math.sqrt(e2) < need:
-                    return False
+                if st == TSDF:
+                    mu = mean[idx]
+                    e = math.sqrt(e2)
+                    # In front of a surface: it is at least mu away (mu + e >= need).  Behind one,
+                    # only the sign is trusted: the voxel must lie outside the needed radius.
+                    if (mu + e < need) if mu > 0.0 else (e < need):
+                        return False
     return True
 
 
