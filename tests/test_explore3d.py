@@ -81,7 +81,7 @@ def test_short_3d_exploration_of_a_furnished_room_off_the_voxel_planes(tmp_path)
     config = tmp_path / "run.toml"
     config.write_text(SMALL)
     summary = tmp_path / "run.json"
-    assert main(["explore", "furnished", "--config", str(config), "--steps", "45", "--summary", str(summary),
+    assert main(["explore", "furnished", "--config", str(config), "--steps", "70", "--summary", str(summary),
                  "--record", str(tmp_path / "run.rrd"), "--quiet"]) == 0
     data = json.loads(summary.read_text())
     assert data["look_around_steps"] <= 32 and data["path_length_m"] > 0.5

@@ -53,7 +53,8 @@ def test_a_short_2d_run_is_the_one_before_the_redesign():
 def test_a_short_3d_run_is_the_one_before_the_redesign():
     config = config_from_dict({"seed": 1, "sensor": {"kind": "camera", "width": 160, "height": 120,
                                                      "planning_scale": 0.25},
-                               "planner": {"horizon": 2, "max_horizon": 3}, "explore": {"max_steps": 40}})
+                               "planner": {"horizon": 2, "max_horizon": 3}, "explore": {"max_steps": 40},
+                               "map": {"normal_corrected": True}})  # as recorded (exploration's default is off now)
     out = run_exploration(vx.Scene.from_mesh(two_rooms(), "rooms"), config, scene_label="rooms", progress=False)
     assert fingerprint(out) == {
         "steps": 40, "look_around_steps": 32, "trajectory_sha256": "0677a60d8dc944f6",

@@ -49,7 +49,7 @@ class Agent:
         self.planar = planar
         self.bounds = bounds
         self.T_body_sensor = T_BODY_CAMERA
-        self.tsdf = build_tsdf(config, slice_height=slice_height if planar else None)
+        self.tsdf = build_tsdf(config, slice_height=slice_height if planar else None, exploring=True)
         self.predictor = build_predictor(config, self.tsdf, sensor, bounds)
         self.primitives = build_primitives(config.motion, planar)
         self.planner = build_planner(config, self.predictor, self.primitives, planar)

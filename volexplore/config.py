@@ -92,8 +92,8 @@ class MapConfig:
     #: smallest incidence factor of the normal-corrected distance (GaussianTSDF's
     #: ``incidence_floor``): the negative band reaches at most trunc_neg / incidence_floor along a ray
     incidence_floor: float = 0.25
-    #: store the normal-corrected distance (GaussianTSDF's ``normal_corrected``); default: in 3D
-    #: yes, in the 2D slice no (eq. 7 as printed)
+    #: store the normal-corrected distance (GaussianTSDF's ``normal_corrected``); default: yes for
+    #: mapping in 3D (``volexplore map``), no for exploration and in the 2D slice (eq. 7 as printed)
     normal_corrected: bool | None = None
     block_resolution: int = 8
 

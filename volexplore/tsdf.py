@@ -882,14 +882,17 @@ def write_variance_ply(path: str | Path, mesh: o3d.t.geometry.TriangleMesh) -> P
     return path
 
 
-def build_tsdf(config: Config, slice_height: float | None = None) -> GaussianTSDF:
+def build_tsdf(config: Config, slice_height: float | None = None, *, exploring: bool = False) -> GaussianTSDF:
     """The map that ``config`` describes (``[map]``; ``trunc_pos`` defaults to the robot's
-    radius plus its safety margin, Sec. VI); ``slice_height``: a planar map's voxel layer."""
+    radius plus its safety margin, Sec. VI); ``slice_height``: a planar map's voxel layer.
+    ``map.normal_corrected`` unset: the map's own default for mapping, off for ``exploring``
+    (an explorer's map keeps eq. 7 as printed: see the README's deviations)."""
     m, r = config.map, config.robot
     trunc_pos = r.radius + r.safety_margin if m.trunc_pos is None else m.trunc_pos
+    normal_corrected = False if (m.normal_corrected is None and exploring) else m.normal_corrected
     try:
         return GaussianTSDF(m.voxel_size, trunc_pos=trunc_pos, trunc_neg=m.trunc_neg, taper_eps=m.taper_eps,
-                            incidence_floor=m.incidence_floor, normal_corrected=m.normal_corrected,
+                            incidence_floor=m.incidence_floor, normal_corrected=normal_corrected,
                             block_resolution=m.block_resolution, slice_height=slice_height)
     except ValueError as exc:
         raise ConfigError(f"map: {exc}") from exc
