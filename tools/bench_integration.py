@@ -35,6 +35,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=20)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--eq7", action="store_true",
+                        help="the map as exploration builds it: eq. (7) as printed, no normal-corrected distance")
     args = parser.parse_args()
     scene = vx.Scene.load("office")
     voxel, trunc_pos = 0.05, 0.3
@@ -47,11 +49,12 @@ def main() -> None:
         rng = np.random.default_rng(0)
         frames = [scene.render_depth(camera, T, rng=rng) for T in poses]
         # Warm up the JIT-compiled kernels outside the timing.
-        vx.GaussianTSDF(voxel, trunc_pos=trunc_pos).integrate(frames[0], camera, poses[0])
+        vx.GaussianTSDF(voxel, trunc_pos=trunc_pos, normal_corrected=not args.eq7).integrate(frames[0], camera, poses[0])
         # Passes alternate between the two, so that both see the same machine load.
         ours, native = [], []
         for _ in range(args.repeats):
-            ours += pass_ms(vx.GaussianTSDF(voxel, trunc_pos=trunc_pos), frames, poses, camera)
+            ours += pass_ms(vx.GaussianTSDF(voxel, trunc_pos=trunc_pos, normal_corrected=not args.eq7), frames, poses,
+                            camera)
             native += pass_ms(Open3DNativeTSDF(voxel, trunc_pos), frames, poses, camera)
         ours, native = statistics.median(ours), statistics.median(native)
         print(f"{width}x{height:<6}  {ours:15.2f}  {native:16.2f}  {ours / native:6.2f}")

@@ -25,14 +25,19 @@ from volexplore.world import World
 
 
 def bench(name: str, warmup: int, steps: int) -> dict:
-    config = config_from_dict({"explore": {"max_steps": warmup + steps, "patience": 10 ** 6}},
+    # The start's look-around (up to 32 steps in 3D) has no plans: warm-up and timing count planned steps.
+    config = config_from_dict({"explore": {"max_steps": warmup + steps + 40, "patience": 10 ** 6}},
                               base=scene_config(name, None))
     explorer = Explorer(World(vx.Scene.load(name), config.seed), config)
-    plans = []
+    planned, plans = [0], []
 
     def on_step(rec, plan, depth):
-        if plan is not None and rec.step > warmup:
-            plans.append(plan)
+        if plan is not None:
+            planned[0] += 1
+            if warmup < planned[0] <= warmup + steps:
+                plans.append(plan)
+            if planned[0] == warmup + steps:
+                explorer.stop_requested = True
 
     explorer.run(on_step)
     return {
