@@ -102,10 +102,8 @@ class MeasurementPredictor:
         depth, kind, factors, blocks, num_blocks = P.predict_depths(
             self.kind, self.params, self.rays, poses, view.key_origin, view.table, view.block_free,
             view.block_resolution, view.voxel_size, view.mean, view.precision, view.state, self.lo, self.hi,
-            self.sensor.min_range, self.sensor.max_range, t.trunc_pos, t.trunc_neg,
-            t.incidence_floor if t.normal_corrected else 0.0, layer_z,
-            self.block_lo,
-            self.block_n, self.max_blocks)
+            self.sensor.min_range, self.sensor.max_range, t.trunc_pos, t.trunc_neg, t.normal_corrected,
+            t.incidence_floor, layer_z, self.block_lo, self.block_n, self.max_blocks)
         # Each view may write at most every voxel of its blocks: the result is allocated for
         # that bound (its pages are only touched where measurements land).
         bound = np.zeros(len(poses) + 1, dtype=np.int64)

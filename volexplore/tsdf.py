@@ -381,8 +381,8 @@ class GaussianTSDF:
             factors = K.incidence_factors(kind, params, depth2d, self.voxel_size, self.incidence_floor,
                                           float(sensor.noise_coeff))
         else:
-            factors = np.ones(depth2d.shape, dtype=np.float32)  # eq. (7) as printed
-        tiles = K.depth_tiles(depth2d, factors, float(sensor.max_range))
+            factors = np.ones((1, 1), dtype=np.float32)  # eq. (7) as printed: not read
+        tiles = K.depth_tiles(depth2d, factors, self.normal_corrected, float(sensor.max_range))
         z_max = float(tiles[1].max())
         if z_max == -math.inf:
             return  # no usable ray
@@ -403,7 +403,7 @@ class GaussianTSDF:
         mean, precision, state = self._buffers()
         layer_lo, layer_hi = self.layer_bounds
         K.integrate_blocks(
-            kind, params, rot, trans, depth2d, factors, keys, block_mode, block_depth, buf * self.block_resolution ** 3,
+            kind, params, rot, trans, depth2d, factors, self.normal_corrected, keys, block_mode, block_depth, buf * self.block_resolution ** 3,
             mean, precision, state, self.block_resolution, self.voxel_size,
             self.trunc_pos, self.trunc_neg, self.taper_eps, float(sensor.noise_coeff), self.depth_jump,
             layer_lo, layer_hi, float(sensor.max_range),

@@ -272,10 +272,10 @@ def clear_blocks(slots, r3, mean, precision, state):
 
 
 @njit(cache=True, error_model="numpy")
-def depth_tiles(depth2d, factors, free_range):
+def depth_tiles(depth2d, factors, corrected, free_range):
     """Per-tile min and max of the valid depths of a (H, W) image, whether every
     pixel of the tile is valid, and the smallest incidence factor (``factors``, see
-    :func:`incidence_factors`) of the tile.  Tiles without a valid pixel get min=inf,
+    :func:`incidence_factors`; 1 where the map is not ``corrected``) of the tile.  Tiles without a valid pixel get min=inf,
     max=-inf.  ``+inf`` pixels (REP 117: nothing within range) count as returns at
     ``free_range``."""
     h, w = depth2d.shape
@@ -286,12 +286,12 @@ def depth_tiles(depth2d, factors, free_range):
     tall = np.ones((th, tw), dtype=np.bool_)
     tfactor = np.ones((th, tw), dtype=np.float32)
     for ti in range(th):
-        _tile_row(depth2d, factors, free_range, ti, tmin, tmax, tall, tfactor)
+        _tile_row(depth2d, factors, corrected, free_range, ti, tmin, tmax, tall, tfactor)
     return tmin, tmax, tall, tfactor
 
 
 @njit(cache=True, error_model="numpy")
-def _tile_row(depth2d, factors, free_range, ti, tmin, tmax, tall, tfactor):
+def _tile_row(depth2d, factors, corrected, free_range, ti, tmin, tmax, tall, tfactor):
     h, w = depth2d.shape
     r0, r1 = ti * TILE, min(h, (ti + 1) * TILE)
     for tj in range(tmin.shape[1]):
@@ -301,7 +301,8 @@ def _tile_row(depth2d, factors, free_range, ti, tmin, tmax, tall, tfactor):
         cmin = np.float32(1.0)
         for r in range(r0, r1):
             for c in range(tj * TILE, min(w, (tj + 1) * TILE)):
-                cmin = min(cmin, factors[r, c])
+                if corrected:
+                    cmin = min(cmin, factors[r, c])
                 d = depth2d[r, c]
                 if d == np.inf:
                     d = free_range
@@ -463,7 +464,7 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, tfacto
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def integrate_blocks(kind, params, rot, trans, depth2d, factors, keys, block_mode, block_depth, flat_base,
+def integrate_blocks(kind, params, rot, trans, depth2d, factors, corrected, keys, block_mode, block_depth, flat_base,
                      mean, precision, state, block_res, voxel_size,
                      trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
                      layer_lo, layer_hi, free_range):
@@ -471,8 +472,9 @@ def integrate_blocks(kind, params, rot, trans, depth2d, factors, keys, block_mod
     voxel of the given blocks.  ``flat_base[b]`` is ``buf_index * block_res^3``.
 
     Per voxel, with ``h`` the interpolated depth minus the voxel's z-depth (eq. 7) and
-    ``c`` the incidence factor of its nearest pixel (``factors``, :func:`incidence_factors`),
-    the normal-corrected distance ``d = c h`` (perpendicular to the surface):
+    ``c`` the incidence factor of its nearest pixel (``factors``, :func:`incidence_factors`;
+    ``c = 1``, eq. (7) as printed, where the map is not ``corrected``: ``factors`` is then
+    not read), the normal-corrected distance ``d = c h`` (perpendicular to the surface):
     ``h > trunc_pos``: seen free, no SDF value; ``d > -trunc_neg`` and ``h <= trunc_pos``:
     TSDF update with the measurement ``d``, its variance ``w * zeta^2`` (eq. 7; the taper
     ``w`` of Sec. III-C taken at ``d``); ``d <= -trunc_neg``: occluded, untouched.  The
@@ -485,14 +487,14 @@ def integrate_blocks(kind, params, rot, trans, depth2d, factors, keys, block_mod
     door frame, a wall's corner) the widened band would reach into free space.
     """
     for b in prange(keys.shape[0]):
-        _integrate_block(b, kind, params, rot, trans, depth2d, factors, keys, block_mode, block_depth, flat_base, mean,
+        _integrate_block(b, kind, params, rot, trans, depth2d, factors, corrected, keys, block_mode, block_depth, flat_base, mean,
                          precision,
                          state, block_res, voxel_size, trunc_pos, trunc_neg, taper_eps, noise_coeff,
                          depth_jump, layer_lo, layer_hi, free_range)
 
 
 @njit(cache=True, error_model="numpy")
-def _integrate_block(b, kind, params, rot, trans, depth2d, factors, keys, block_mode, block_depth, flat_base, mean,
+def _integrate_block(b, kind, params, rot, trans, depth2d, factors, corrected, keys, block_mode, block_depth, flat_base, mean,
                      precision,
                      state, block_res, voxel_size, trunc_pos, trunc_neg, taper_eps, noise_coeff,
                      depth_jump, layer_lo, layer_hi, free_range):
@@ -547,7 +549,8 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, factors, keys, block_
                     if state[idx] == UNKNOWN:
                         state[idx] = SEEN_FREE
                     continue
-                dk = hk * incidence_at(kind, factors, u, v)  # normal-corrected: perpendicular to the surface
+                # normal-corrected: perpendicular to the surface
+                dk = hk * incidence_at(kind, factors, u, v) if corrected else hk
                 if dk <= -trunc_neg or (hk <= -trunc_neg and state[idx] == SEEN_FREE):
                     continue  # behind the band; or in its widened part, where a ray already passed
                 meas_prec = 1.0 / tapered(zeta2, dk, trunc_neg, taper_eps)

@@ -154,8 +154,8 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def predict_depths(kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state,
-                   lo, hi, min_range, max_range, trunc_pos, trunc_neg, incidence_floor, layer_z, block_lo, block_n,
-                   max_blocks):
+                   lo, hi, min_range, max_range, trunc_pos, trunc_neg, corrected, incidence_floor, layer_z, block_lo,
+                   block_n, max_blocks):
     """Predicted depth of every ray of every view (eq. 12-13, frontiers of Sec. V), its
     incidence factor on the predicted surface, and the blocks that each view's truncation
     bands reach (other than blocks seen free throughout, where nothing can be measured).
@@ -168,7 +168,7 @@ def predict_depths(kind, params, rays, poses, key_origin, table, block_free, res
     inside the exploration bounds (block coordinates ``block_lo + [0, block_n)``), are
     listed per view as linear indices into that box of blocks.
 
-    ``incidence_floor`` 0 means the map is not normal-corrected: every factor is 1.
+    Where the map is not ``corrected`` (eq. (7) as printed) every factor is 1.
 
     Returns ``depth (P, R)`` (NaN = no return), ``ret_kind (P, R)``, ``factors (P, R)``,
     ``blocks (P, max_blocks)`` and ``num_blocks (P,)``."""
@@ -182,14 +182,14 @@ def predict_depths(kind, params, rays, poses, key_origin, table, block_free, res
     for v in prange(n_views):
         num_blocks[v] = _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res, vs, mean,
                                     precision, state, lo, hi, min_range, max_range, trunc_pos, trunc_neg,
-                                    incidence_floor, layer_z, block_lo, block_n, depth, ret_kind, factors, blocks)
+                                    corrected, incidence_floor, layer_z, block_lo, block_n, depth, ret_kind, factors, blocks)
     return depth, ret_kind, factors, blocks, num_blocks
 
 
 @njit(cache=True, error_model="numpy")
 def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state, lo,
-                hi, min_range, max_range, trunc_pos, trunc_neg, incidence_floor, layer_z, block_lo, block_n, depth,
-                ret_kind, factors, blocks):
+                hi, min_range, max_range, trunc_pos, trunc_neg, corrected, incidence_floor, layer_z, block_lo, block_n,
+                depth, ret_kind, factors, blocks):
     """View ``v`` of :func:`predict_depths`; returns its number of blocks."""
     n_rays = rays.shape[0]
     R = poses[v, :3, :3]
@@ -214,7 +214,7 @@ def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res
     img_h, img_w = (int(params[5]), int(params[4])) if kind == PINHOLE else (1, n_rays)
     img = depth[v].reshape(img_h, img_w)
     for j in range(n_rays):
-        if incidence_floor > 0.0:  # 0: the map keeps eq. (7) as printed (factor 1)
+        if corrected:  # else the map keeps eq. (7) as printed (factor 1)
             factors[v, j] = incidence_one(kind, params, img, j // img_w, j % img_w, params[0] if kind == PINHOLE
                                           else 1.0 / params[1], vs, incidence_floor, 0.0)  # noise-free
     for j in range(n_rays):
