@@ -18,7 +18,7 @@ import statistics
 import numpy as np
 
 import volexplore as vx
-from volexplore.cli import scene_config
+from volexplore.runner import scene_config
 from volexplore.config import config_from_dict
 from volexplore.explorer import Explorer
 from volexplore.world import World

@@ -88,25 +88,10 @@ def _parse_start(text: str | None) -> list[float] | None:
     return vals
 
 
-def scene_config(scene_name: str, path: Path | None):
-    """The run configuration: a builtin scene's own defaults (scenes/NAME/explore.toml),
-    then the user's TOML file on top."""
-    from .config import Config, load_config
-    from .scene import BUILTIN_SCENES, SCENES_DIR
-
-    config = Config()
-    own = SCENES_DIR / scene_name / "explore.toml"
-    if scene_name in BUILTIN_SCENES and own.is_file():
-        config = load_config(own)
-    if path is not None:
-        config = load_config(path, base=config)
-    return config
-
-
 def cmd_explore(args: argparse.Namespace) -> int:
     """Explore a scene autonomously and record the run."""
     from .config import config_from_dict
-    from .runner import run_exploration
+    from .runner import run_exploration, scene_config
     from .scene import Scene
 
     config = config_from_dict(overrides(args), base=scene_config(args.scene, args.config))  # validated as a file is

@@ -61,6 +61,9 @@ class ExplorationResult:
             "entropy": [s.entropy for s in self.steps],
             "average_entropy": [s.average_entropy for s in self.steps],
             "coverage_per_step": [s.coverage for s in self.steps],
+            # per step (index = step, 0 = the start), for progress curves (volexplore.sweep)
+            "sim_time_per_step": [s.sim_time_s for s in self.steps],
+            "path_length_per_step": [s.path_length_m for s in self.steps],
             "tsdf_cells": last.tsdf_cells if last else 0,
             "seen_cells": last.seen_cells if last else 0,
             "plan_time_s": [s.plan_time_s for s in self.steps[1:] if s.planned],

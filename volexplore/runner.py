@@ -21,14 +21,14 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
-from .config import Config
+from .config import Config, load_config
 from .coverage import ObservableSet
 from .errors import VolexploreError
 from .evaluation import reconstruction_quality
 from .explorer import Explorer, StepRecord
 from .planner import Plan
 from .recorder import Recorder
-from .scene import Scene
+from .scene import BUILTIN_SCENES, SCENES_DIR, Scene
 from .world import World, exploration_bounds
 from .sensors import PinholeCamera
 from .tsdf import VoxelState, map_file_path
@@ -51,6 +51,18 @@ def check_writable(path: Path | None, what: str) -> None:
         probe.unlink()
     except OSError as exc:
         raise VolexploreError(f"{what} {path} is not writable: {exc.strerror or exc}") from exc
+
+
+def scene_config(scene_name: str, path: Path | None) -> Config:
+    """The run configuration: a builtin scene's own defaults (scenes/NAME/explore.toml),
+    then the user's TOML file on top."""
+    config = Config()
+    own = SCENES_DIR / scene_name / "explore.toml"
+    if scene_name in BUILTIN_SCENES and own.is_file():
+        config = load_config(own)
+    if path is not None:
+        config = load_config(path, base=config)
+    return config
 
 
 def write_json(path: Path, data: dict) -> None:
