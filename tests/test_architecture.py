@@ -21,7 +21,7 @@ AGENT = ["agent", "tsdf", "predictor", "planner", "frontier", "information", "ro
 #: The world, the evaluation and the application: none of them on the agent's side.
 WORLD = ["world", "scene", "demo_sequence"]
 EVALUATION = ["coverage", "evaluation", "mapping"]
-APPLICATION = ["explorer", "runner", "reproduce", "cli", "sequence_cli"]
+APPLICATION = ["explorer", "runner", "reproduce", "cli", "sequence_cli", "sweep", "compare"]
 
 
 def module_path(name: str) -> Path:

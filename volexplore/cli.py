@@ -115,6 +115,28 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Every combination of scenes, planners and seeds as its own task (Ray or in-process)."""
+    from .sweep import parse_names, parse_seeds, plan_sweep, run_sweep
+
+    tasks = plan_sweep(parse_names(args.scenes, "scenes"), parse_names(args.planners, "planners"),
+                       parse_seeds(args.seeds), steps=args.steps, config_file=args.config, record=not args.no_record)
+    report = run_sweep(tasks, args.out, workers=args.workers, address=args.address, time_limit_s=args.time_limit,
+                       cpus_per_task=args.cpus_per_task, progress=not args.quiet)
+    print(f"sweep: {report.ran} runs done ({report.failed} failed), {report.skipped} already finished; "
+          f"results in {args.out}")
+    return 1 if report.failed else 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    """Figures and a table comparing the planners of a sweep."""
+    from .compare import write_comparison
+
+    for name, path in write_comparison(args.folder, args.out or args.folder / "compare").items():
+        print(f"{name}: {path}")
+    return 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from .report import write_report
 
@@ -170,6 +192,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=None, help="override the step budget of each run")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("sweep", help="explore every combination of scenes, planners and seeds (on Ray), "
+                                     "into runs.parquet and progress.parquet")
+    p.add_argument("--scenes", required=True, help="comma-separated scenes (builtin names or scene files)")
+    p.add_argument("--planners", default="mi_tree", help="comma-separated [planner] kinds (default mi_tree)")
+    p.add_argument("--seeds", default="0", help="seeds: a range 0-4 or a list 0,2,5 (default 0)")
+    p.add_argument("--out", type=Path, required=True, help="results folder (a second run resumes in it)")
+    p.add_argument("--steps", type=int, default=None, help="override the step budget of each run")
+    p.add_argument("--config", type=Path, default=None, help="TOML configuration over each scene's own")
+    p.add_argument("--workers", choices=("ray", "sequential"), default="ray",
+                   help="ray (default: a local instance, or --address) or sequential (in-process, no Ray)")
+    p.add_argument("--address", default=None, help="join the Ray cluster at this address (e.g. auto, ray://host:10001)")
+    p.add_argument("--time-limit", type=float, default=4 * 3600.0, help="per-run wall-clock limit, s (default 4 h)")
+    p.add_argument("--cpus-per-task", type=float, default=1.0, help="Ray CPUs reserved per run (default 1)")
+    p.add_argument("--no-record", action="store_true", help="write no recording (.rrd) per run")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("compare", help="figures and a Markdown table comparing the planners of a sweep")
+    p.add_argument("folder", type=Path, help="a sweep's results folder")
+    p.add_argument("--out", type=Path, default=None, help="figure folder (default FOLDER/compare)")
+    p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("report", help="figures and a summary from a recording (offline, no viewer)")
     p.add_argument("recording", type=Path)

@@ -228,7 +228,8 @@ def _num(value) -> float | None:
 
 
 def _base_row(task: Task) -> dict:
-    return {"run_id": task.run_id, "scene": task.scene, "planner": task.planner, "seed": task.seed,
+    """A row of every column, null but for what the task itself says."""
+    return {**dict.fromkeys(RUN_SCHEMA.names), "run_id": task.run_id, "scene": task.scene, "planner": task.planner, "seed": task.seed,
             "code_version": task.code_version, "config_hash": task.config_hash}
 
 
