@@ -212,3 +212,16 @@ def test_sweep_and_compare_commands(tmp_path, capsys):
     assert (tmp_path / "fig" / "coverage_circles.png").is_file() and (tmp_path / "fig" / "summary.md").is_file()
     assert main(["compare", str(tmp_path / "nothing")]) == 2
     assert "runs.parquet" in capsys.readouterr().err
+
+
+def test_ctrl_c_in_a_sequential_run_ends_the_sweep_and_the_run_is_retried(tasks, tmp_path, monkeypatch):
+    real = sweep.run_exploration
+
+    def interrupted(*args, **kwargs):  # what the runner returns after Ctrl-C: the run cut short
+        return {**real(*args, **kwargs), "stop_reason": "interrupted"}
+
+    monkeypatch.setattr(sweep, "run_exploration", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(tasks[:2], tmp_path, workers="sequential", progress=False)
+    (row,) = read_table(tmp_path / RUNS_FILE)
+    assert row["run_id"] == tasks[0].run_id and row["status"] == "failed" and row["error"] == sweep.INTERRUPTED

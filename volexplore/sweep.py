@@ -17,7 +17,8 @@ validated before any run starts), then run (:func:`run_sweep`) on one of two bac
   the main thread no timer can be set and the limit is not enforced (a warning says so).
 
 A run that raises, is killed or runs over the limit is recorded with ``status = "failed"``
-and its ``error``; the others go on.  After each finished run the results are rewritten
+and its ``error``; the others go on.  A run that Ctrl-C ended (sequential backend) is
+recorded as failed too, and ends the sweep.  After each finished run the results are rewritten
 atomically (a temporary file, then ``os.replace``) in the output folder:
 
 - ``runs.parquet``: one row per run (:data:`RUN_SCHEMA`);
@@ -60,6 +61,7 @@ PROGRESS_FILE = "progress.parquet"
 RUNS_DIR = "runs"
 BACKENDS = ("ray", "sequential")
 DEFAULT_TIME_LIMIT_S = 4 * 3600.0
+INTERRUPTED = "interrupted (Ctrl-C) before the end of the run"
 
 #: One row per run.  ``scene`` is as given on the command line; 3D runs only have
 #: ``completeness`` and ``accuracy_m``; a failed run has ``status = "failed"``, its
@@ -268,7 +270,10 @@ def result_from_summary(task: Task, summary: dict, *, recording: Path | None, ou
     """The rows of a finished run, from the runner's summary dict."""
     plan = np.asarray(summary["plan_time_s"], dtype=np.float64)
     rel = (lambda p: str(Path(p).relative_to(out)) if p is not None else None)
-    row = {**_base_row(task), "status": "ok", "error": None, "mode": summary["mode"], "steps": int(summary["steps"]),
+    # An interrupted run (Ctrl-C in the sequential backend) is kept but counts as failed: resume reruns it.
+    interrupted = summary["stop_reason"] == "interrupted"
+    row = {**_base_row(task), "status": "failed" if interrupted else "ok",
+           "error": INTERRUPTED if interrupted else None, "mode": summary["mode"], "steps": int(summary["steps"]),
            "sim_time_s": _num(summary["sim_time_s"]), "wall_time_s": _num(summary["wall_time_s"]),
            "path_length_m": _num(summary["path_length_m"]), "coverage": _num(summary["coverage"]),
            "completeness": _num(summary.get("completeness")), "accuracy_m": _num(summary.get("accuracy_m")),
@@ -394,6 +399,8 @@ def run_sequential(tasks: list[Task], out: Path, time_limit_s: float, finish) ->
                 signal.setitimer(signal.ITIMER_REAL, 0)
                 signal.signal(signal.SIGALRM, previous)
         finish(result)
+        if result.row["error"] == INTERRUPTED:  # Ctrl-C ended the run: it ends the sweep too
+            raise KeyboardInterrupt
 
 
 def run_ray(tasks: list[Task], out: Path, time_limit_s: float, finish, *, address: str | None = None,
