@@ -16,7 +16,8 @@ import pytest
 PACKAGE = Path(__file__).resolve().parent.parent / "volexplore"
 
 #: The agent's side: what an agent is made of, and what that builds on.
-AGENT = ["agent", "tsdf", "predictor", "planner", "frontier", "information", "robot", "sensors", "se3", "config",
+AGENT = ["agent", "tsdf", "predictor", "planner", "planners", "frontier", "nbv", "information", "robot", "sensors",
+         "se3", "config",
          "errors", "kernels", "kernels.voxels", "kernels.queries", "kernels.integration", "kernels.prediction"]
 #: The world, the evaluation and the application: none of them on the agent's side.
 WORLD = ["world", "scene", "demo_sequence"]

@@ -4,7 +4,7 @@ import numpy as np
 
 import volexplore as vx
 from volexplore.config import FrontierConfig
-from volexplore.frontier import FrontierNavigator, _wavefront
+from volexplore.frontier import FrontierNavigator, wavefront
 from volexplore.planner import PlannerConfig, TreePlanner
 from volexplore.predictor import MeasurementPredictor
 from volexplore.robot import T_BODY_CAMERA, differential_drive_primitives
@@ -16,7 +16,7 @@ def test_wavefront_is_the_breadth_first_distance_through_free_cells():
     free[2, :3, 0] = False  # a wall with a gap at y = 3
     goal = np.zeros_like(free)
     goal[4, 0, 0] = True
-    dist = _wavefront(free, goal)
+    dist = wavefront(free, goal)
     assert dist[4, 0, 0] == 0 and dist[4, 3, 0] == 3
     assert dist[0, 0, 0] == 4 + 3 + 3  # around the wall through the gap: 3 up, 4 across, 3 down
     assert np.isinf(dist[2, 0, 0])  # a wall cell is never reached

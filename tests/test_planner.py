@@ -164,7 +164,7 @@ def test_horizon_extends_while_information_is_below_info_min():
 def test_overlap_pruning_keeps_one_node_per_pose_cell():
     ex = explorer_after(1, 6)
     plan = ex.agent.planner.plan(ex.T_world_body)
-    keys = ex.agent.planner._pose_keys(plan.node_poses)
+    keys = ex.agent.planner.tree.pose_keys(plan.node_poses)
     assert len(set(keys)) == len(keys)
 
 

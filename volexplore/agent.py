@@ -8,16 +8,16 @@ it never holds or imports the world (the simulated scene) or the evaluation
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .config import Config
 from .frontier import build_navigator
-from .planner import Plan, build_planner
+from .planner import Plan
+from .planners import build_planner
 from .predictor import build_predictor
-from .robot import T_BODY_CAMERA, MotionPrimitive, build_primitives
+from .robot import T_BODY_CAMERA, MotionPrimitive, build_primitives, full_turn
 from .sensors import Sensor
 from .tsdf import MapStatistics, build_tsdf
 
@@ -53,7 +53,10 @@ class Agent:
         self.predictor = build_predictor(config, self.tsdf, sensor, bounds)
         self.primitives = build_primitives(config.motion, planar)
         self.planner = build_planner(config, self.predictor, self.primitives, planar)
-        self.navigator = build_navigator(config, self.predictor, self.planner.primitives, planar)
+        # The frontier-goal fallback helps the information planners only; the baselines run
+        # as their authors describe them.
+        self.navigator = build_navigator(config, self.predictor, self.planner.primitives, planar) \
+            if self.planner.frontier_fallback else None
         self.seen_cells: list[int] = []  #: the map's seen cells after each integration
         self._looking: list[MotionPrimitive] = []
 
@@ -84,15 +87,11 @@ class Agent:
         the voxels next to the robot's ball that its first motions sweep.  It stops as soon
         as a motion that moves the robot is admissible."""
         by_name = {p.name: p for p in self.primitives}
-        turn = [p for p in self.primitives if p.length == 0.0 and p.omega[2] > 0.0]
-        if not turn:
-            return []
-        yaw = turn[0]
-        full_turn = [yaw] * int(math.ceil(2.0 * math.pi / (yaw.omega[2] * yaw.duration)))
-        if self.planar or "pitch_up" not in by_name:
-            return full_turn
+        turn = full_turn(self.primitives)
+        if not turn or self.planar or "pitch_up" not in by_name:
+            return turn
         up, down = by_name["pitch_up"], by_name["pitch_down"]
-        return [up, up] + full_turn + [down, down] + full_turn + [down, down] + full_turn + [up, up]
+        return [up, up] + turn + [down, down] + turn + [down, down] + turn + [up, up]
 
     def begin_look_around(self) -> None:
         """Queue the look-around turns before the first motion (``explore.look_around``)."""

@@ -9,7 +9,7 @@ a :class:`~volexplore.errors.ConfigError` that names it.
 The configuration is plain data: this module imports nothing of the algorithm.  Each
 component builds itself from its part in its own module: ``build_sensor`` (sensors),
 ``build_primitives`` (robot), ``build_tsdf`` (tsdf), ``build_predictor`` (predictor),
-``build_planner`` (planner), ``build_navigator`` (frontier).
+``build_planner`` (planners), ``build_navigator`` (frontier).
 """
 
 from __future__ import annotations
@@ -31,6 +31,10 @@ else:  # pragma: no cover
 
 #: Kinect depth noise coefficient of eq. (23): sigma(z) = 1.425e-3 z^2 (metres).
 KINECT_NOISE_COEFF = 1.425e-3
+
+#: The planners (``[planner] kind``; volexplore.planners.PLANNERS builds each): the paper's
+#: information tree (Algorithm 1), its horizon-1 ablation, and the two baselines.
+PLANNER_KINDS = ("mi_tree", "mi_greedy", "frontier", "nbv")
 
 #: Depth noise models: ``"kinect"``, ``lambda(z^2) = noise_coeff * z^2`` (eq. 23); ``"constant"``,
 #: ``lambda = noise_coeff`` metres at every depth.
@@ -176,7 +180,11 @@ class FrontierConfig:
 class PlannerConfig:
     """The planner: which one (``kind``), and the tree search settings (Algorithm 1)."""
 
-    #: the planner (see volexplore.planner.PLANNERS): "mi_tree", the paper's information tree
+    #: the planner (see volexplore.planners.PLANNERS): "mi_tree", the paper's information tree
+    #: (Algorithm 1); "mi_greedy", the same information with horizon 1 (an ablation); "frontier",
+    #: classic frontier exploration (Yamauchi 1997, ``[frontier_planner]``); "nbv", receding-horizon
+    #: next-best-view exploration (Bircher et al. 2016, ``[nbv_planner]``).  The collision settings
+    #: below (collision_samples, max_tilt_deg, prune_*, strict_clearance) apply to every planner.
     kind: str = "mi_tree"
     horizon: int = 3  #: T, the minimum planning horizon in primitives
     max_horizon: int = 12  #: the horizon extension stops here
@@ -196,6 +204,8 @@ class PlannerConfig:
     strict_clearance: bool = True
 
     def __post_init__(self) -> None:
+        if self.kind not in PLANNER_KINDS:
+            raise ConfigError(f"planner.kind must be one of {', '.join(PLANNER_KINDS)}, got {self.kind!r}")
         if not 1 <= self.horizon <= self.max_horizon:
             raise ConfigError(f"planner: need 1 <= horizon <= max_horizon, got {self.horizon}, {self.max_horizon}")
         for name in ("sigma0", "prune_distance", "prune_angle_deg"):
@@ -203,6 +213,55 @@ class PlannerConfig:
                 raise ConfigError(f"planner.{name} must be > 0, got {getattr(self, name)!r}")
         if self.collision_samples < 1:
             raise ConfigError(f"planner.collision_samples must be >= 1, got {self.collision_samples}")
+
+
+@dataclass
+class FrontierPlannerConfig:
+    """The ``frontier`` baseline: classic frontier exploration (Yamauchi 1997; see
+    :class:`volexplore.frontier.FrontierPlanner`)."""
+
+    cell: float = 0.2  #: wavefront cell size, m
+    min_cluster: int = 10  #: frontier voxels a cluster needs to be a goal
+    reach: float = 0.5  #: known-free cells within this distance (per axis) of a cluster's voxels are its goal, m
+    horizon: int = 3  #: depth of the primitive tree the robot drives by towards the goal
+    max_tries: int = 3  #: a cluster is dropped after this many tries (arrived and looked around, or stuck)
+    progress_steps: int = 8  #: a drive that gets no closer along the wavefront for this many steps is a try
+    look_around: bool = True  #: a full turn in place on arrival at a cluster
+
+    def __post_init__(self) -> None:
+        for name in ("cell", "reach"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"frontier_planner.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("min_cluster", "horizon", "max_tries", "progress_steps"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"frontier_planner.{name} must be >= 1, got {getattr(self, name)!r}")
+
+
+@dataclass
+class NBVPlannerConfig:
+    """The ``nbv`` baseline: receding-horizon next-best-view exploration in the manner of
+    NBVP (Bircher et al. 2016; see :class:`volexplore.nbv.NBVPlanner`)."""
+
+    #: lambda, 1/m: a node's gain is discounted by exp(-lambda * path length from the root)
+    degressive_coeff: float = 0.5
+    initial_iterations: int = 30  #: random-tree nodes grown every replan (NBVP's N_init)
+    cutoff_iterations: int = 200  #: while no node sees an unknown voxel, grow up to this many (N_TOL)
+    max_samples: int = 2000  #: random samples drawn at most per replan (rejected ones included)
+    #: gain lattice: count every gain_stride-th voxel per axis (times gain_stride^dim); default: 1 in
+    #: the planar (2D) mode, 2 in 3D
+    gain_stride: int | None = None
+    keep_branch: bool = True  #: seed the next tree with the rest of the executed branch (receding horizon)
+
+    def __post_init__(self) -> None:
+        if not self.degressive_coeff >= 0:
+            raise ConfigError(f"nbv_planner.degressive_coeff must be >= 0, got {self.degressive_coeff!r}")
+        if not 1 <= self.initial_iterations <= self.cutoff_iterations:
+            raise ConfigError(f"nbv_planner: need 1 <= initial_iterations <= cutoff_iterations, got "
+                              f"{self.initial_iterations}, {self.cutoff_iterations}")
+        if self.max_samples < self.cutoff_iterations:
+            raise ConfigError(f"nbv_planner.max_samples must be >= cutoff_iterations, got {self.max_samples}")
+        if self.gain_stride is not None and self.gain_stride < 1:
+            raise ConfigError(f"nbv_planner.gain_stride must be >= 1, got {self.gain_stride!r}")
 
 
 @dataclass
@@ -216,6 +275,8 @@ class Config:
     motion: MotionConfig = field(default_factory=MotionConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     frontier: FrontierConfig = field(default_factory=FrontierConfig)
+    frontier_planner: FrontierPlannerConfig = field(default_factory=FrontierPlannerConfig)
+    nbv_planner: NBVPlannerConfig = field(default_factory=NBVPlannerConfig)
     explore: ExploreConfig = field(default_factory=ExploreConfig)
 
     def to_dict(self) -> dict:

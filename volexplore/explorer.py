@@ -149,7 +149,8 @@ class Explorer:
                 decision = agent.next_motion(self.T_world_body)
                 plan, primitive = decision.plan, decision.primitive
                 if primitive is None:
-                    result.stop_reason = "no admissible motion primitive from the current pose"
+                    result.stop_reason = (plan.stop_reason if plan is not None and plan.stop_reason
+                                          else "no admissible motion primitive from the current pose")
                     break
                 if plan is None:
                     uninformative = 0

@@ -1,35 +1,100 @@
-"""Frontier goals: leaving explored rooms for unexplored ones (Sec. V).
+"""Frontier goals and classic frontier exploration, over one wavefront of known-free cells.
 
-The tree planner sees information only as far as its horizon and the sensor's
-range reach.  When the best path it finds is worth at most ``info_min`` (after
-the horizon extension of Algorithm 1), every frontier within reach has been
-looked at, and the robot would wander.  In 3D it also happens that the tree keeps
-promising information that never comes (unseen voxels the prediction deems
-visible that the sensor does not reach, e.g. at grazing angles): the agent then
-sees the map stop growing (:meth:`volexplore.agent.Agent.stalled`).  The
-navigator then steers it towards the nearest place from which many frontier
-voxels (unseen voxels next to seen free
-space, which the predictor treats as surfaces with the pseudo-prior of Sec. V)
-lie within sensor range: a breadth-first wavefront over the cells of the
-exploration bounds that the map knows free (the same collision rule as the
-planner), from those goal cells out to the robot.  The first primitive of the
-tree path to the node nearest the goals (along the wavefront) is executed.  Only
-the map is read; places the robot has already stood at are no goals (a frontier
+Frontier goals (Sec. V): the tree planner sees information only as far as its horizon and
+the sensor's range reach.  When the best path it finds is worth at most ``info_min`` (after
+the horizon extension of Algorithm 1), every frontier within reach has been looked at, and
+the robot would wander.  In 3D it also happens that the tree keeps promising information
+that never comes (unseen voxels the prediction deems visible that the sensor does not
+reach, e.g. at grazing angles): the agent then sees the map stop growing
+(:meth:`volexplore.agent.Agent.stalled`).  The :class:`FrontierNavigator` then steers it
+towards the nearest place from which many frontier voxels (unseen voxels next to seen free
+space, which the predictor treats as surfaces with the pseudo-prior of Sec. V) lie within
+sensor range: a breadth-first wavefront over the cells of the exploration bounds that the
+map knows free (the same collision rule as the planner), from those goal cells out to the
+robot.  The first primitive of the tree path to the node nearest the goals (along the
+wavefront) is executed.  Places the robot has already stood at are no goals (a frontier
 that persists there cannot be seen from there).
+
+The ``frontier`` baseline (:class:`FrontierPlanner`, Yamauchi 1997) drives by the same
+wavefront machinery (:class:`WavefrontGrid`) to the nearest frontier cluster.
+
+Only the map is read.
 """
 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from numba import njit
 from scipy import ndimage
 
-from .config import Config, FrontierConfig
-from .planner import Plan
+from .config import Config, FrontierConfig, FrontierPlannerConfig
+from .planner import Plan, PrimitiveTree, branch
 from .predictor import MeasurementPredictor
-from .robot import MotionPrimitive
+from .robot import MotionPrimitive, full_turn
+
+#: Neighbour offsets of a cell (6-connected: the wavefront's steps).
+_FACES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+
+
+class WavefrontGrid:
+    """Cells of ``cell`` metres over the predictor's exploration bounds (one layer, the
+    slice, in the planar mode): which of them the robot may stand at (the collision rule,
+    :meth:`MeasurementPredictor.known_free`, at the cell centres) and breadth-first
+    wavefront distances through them; the tree node nearest a goal along the wavefront."""
+
+    def __init__(self, predictor: MeasurementPredictor, cell: float, clearance: float, planar: bool) -> None:
+        self.predictor = predictor
+        self.cell = float(cell)
+        self.clearance = float(clearance)
+        self.planar = planar
+        lo, hi = predictor.lo, predictor.hi
+        self.shape = np.maximum(1, np.ceil((hi - lo) / cell).astype(np.int64))
+        if planar:
+            self.shape[2] = 1  # one layer of cells: the slice
+
+    def cells(self, points: np.ndarray) -> np.ndarray:
+        """The (N, 3) cell indices of world points (N, 3), clipped to the grid."""
+        idx = np.floor((np.asarray(points, dtype=np.float64).reshape(-1, 3) - self.predictor.lo) / self.cell)
+        return np.clip(idx.astype(np.int64), 0, self.shape - 1)
+
+    def free(self, node_poses: np.ndarray) -> np.ndarray:
+        """Known-free cells (the planner's collision rule at the cell centres, the robot
+        standing at ``node_poses[0]``), and the cells of the tree's nodes (admissible poses)."""
+        shape = self.shape
+        ii = np.stack(np.meshgrid(*(np.arange(n) for n in shape), indexing="ij"), axis=-1).reshape(-1, 3)
+        centres = self.predictor.lo + (ii + 0.5) * self.cell
+        if self.planar:
+            centres[:, 2] = node_poses[0, 2, 3]
+        free = self.predictor.known_free(centres, self.clearance, body=node_poses[0, :3, 3]).reshape(shape)
+        free[tuple(self.cells(node_poses[:, :3, 3]).T)] = True
+        return free
+
+    def near(self, mask: np.ndarray, reach: float) -> np.ndarray:
+        """Cells within ``reach`` metres (per axis) of a cell of ``mask``."""
+        k = int(math.ceil(reach / self.cell))
+        size = (2 * k + 1, 2 * k + 1, 1 if self.planar else 2 * k + 1)
+        return ndimage.maximum_filter(mask.astype(np.uint8), size=size, mode="constant") > 0
+
+    def nearest_node(self, node_poses: np.ndarray, dist: np.ndarray) -> int:
+        """The tree node nearest the goals along the wavefront ``dist`` (cell steps from the
+        goal cells); among equally near ones, the one heading most nearly down the
+        wavefront from where the robot stands (turn before going).  0 (the root) where no
+        node gets closer, or the root cannot reach a goal."""
+        node_cells = self.cells(node_poses[:, :3, 3])
+        d_nodes = dist[tuple(node_cells.T)]
+        if not np.isfinite(d_nodes[0]):
+            return 0  # no goal reachable through known free space
+        root = node_cells[0]
+        around = root + _FACES
+        around = around[np.all((around >= 0) & (around < self.shape), axis=1)]
+        downhill = around[np.argmin(dist[tuple(around.T)])] - root
+        heading = node_poses[:, :3, 0]  # body x axes
+        score = d_nodes - 0.9 * (heading @ downhill.astype(np.float64))
+        best = int(np.argmin(score))
+        return best if np.isfinite(score[best]) else 0
 
 
 class FrontierNavigator:
@@ -38,74 +103,187 @@ class FrontierNavigator:
     def __init__(self, config: FrontierConfig, predictor: MeasurementPredictor, clearance: float,
                  primitives: tuple[MotionPrimitive, ...], planar: bool) -> None:
         self.config = config
-        self.predictor = predictor
-        self.clearance = float(clearance)
+        self.grid = WavefrontGrid(predictor, config.cell, clearance, planar)
         self.primitives = primitives
-        self.planar = planar
-        lo, hi = predictor.lo, predictor.hi
-        self.shape = np.maximum(1, np.ceil((hi - lo) / config.cell).astype(np.int64))  # wavefront cells
-        if planar:
-            self.shape[2] = 1  # one layer of cells: the slice
-        self.visited = np.zeros(self.shape, dtype=bool)
+        self.visited = np.zeros(self.grid.shape, dtype=bool)
         self.last_distance: float = math.nan  #: wavefront distance (cells) of the chosen node, for logging
-
-    def _cells(self, points: np.ndarray) -> np.ndarray:
-        idx = np.floor((points - self.predictor.lo) / self.config.cell).astype(np.int64)
-        return np.clip(idx, 0, self.shape - 1)
 
     def visit(self, position: np.ndarray) -> None:
         """The robot stood at ``position``: no goal there from now on."""
-        self.visited[tuple(self._cells(np.asarray(position, dtype=np.float64).reshape(1, 3))[0])] = True
+        self.visited[tuple(self.grid.cells(position)[0])] = True
 
     def first_step(self, plan: Plan, frontiers: np.ndarray) -> MotionPrimitive | None:
         """The first primitive of the tree path towards the nearest frontier goal, or None
         when no goal is reachable through known free space (or no node gets closer)."""
         c = self.config
-        shape = self.shape
+        grid = self.grid
         if len(frontiers) == 0 or plan.num_nodes < 2:
             return None
-        # Known-free cells (the planner's collision rule at the cell centres).
-        ii = np.stack(np.meshgrid(*(np.arange(n) for n in shape), indexing="ij"), axis=-1).reshape(-1, 3)
-        centres = self.predictor.lo + (ii + 0.5) * c.cell
-        if self.planar:
-            centres[:, 2] = plan.node_poses[0, 2, 3]
-        free = self.predictor.known_free(centres, self.clearance, body=plan.node_poses[0, :3, 3]).reshape(shape)
-        node_cells = self._cells(plan.node_poses[:, :3, 3])
-        free[tuple(node_cells.T)] = True  # tree nodes are admissible poses
+        free = grid.free(plan.node_poses)
         # Goal cells: many frontier voxels within reach, not where the robot already stood.
-        counts = np.zeros(shape, dtype=np.float64)
-        np.add.at(counts, tuple(self._cells(frontiers).T), 1.0)
+        counts = np.zeros(grid.shape, dtype=np.float64)
+        np.add.at(counts, tuple(grid.cells(frontiers).T), 1.0)
         k = int(math.ceil(c.reach / c.cell))
-        size = (2 * k + 1, 2 * k + 1, 1 if self.planar else 2 * k + 1)
+        size = (2 * k + 1, 2 * k + 1, 1 if grid.planar else 2 * k + 1)
         near = ndimage.uniform_filter(counts, size=size, mode="constant") * np.prod(size)
         goal = free & (near >= c.min_voxels - 0.5) & ~self.visited
         if not goal.any():
             return None
-        dist = _wavefront(free, goal)
-        d_nodes = dist[tuple(node_cells.T)]
-        if not np.isfinite(d_nodes[0]):
-            return None  # no goal reachable through known free space
-        # Nearest node along the wavefront; among equally near ones, the one heading
-        # most nearly down the wavefront from where the robot stands (turn before going).
-        root = node_cells[0]
-        around = root + np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
-        inside = np.all((around >= 0) & (around < shape), axis=1)
-        around = around[inside]
-        downhill = around[np.argmin(dist[tuple(around.T)])] - root
-        heading = plan.node_poses[:, :3, 0]  # body x axes
-        score = d_nodes - 0.9 * (heading @ downhill.astype(np.float64))
-        best = int(np.argmin(score))
-        if best == 0 or not np.isfinite(score[best]):
+        dist = wavefront(free, goal)
+        best = grid.nearest_node(plan.node_poses, dist)
+        if best == 0:
             return None
-        self.last_distance = float(d_nodes[best])
-        node = best
-        while plan.parent[node] > 0:
-            node = plan.parent[node]
-        return self.primitives[plan.primitive[node]]
+        self.last_distance = float(dist[tuple(grid.cells(plan.node_poses[best, :3, 3])[0])])
+        return self.primitives[plan.primitive[branch(plan.parent, best)[0]]]
+
+
+def cluster_frontiers(centres: np.ndarray, voxel_size: float) -> np.ndarray:
+    """Connected components of frontier voxels (centres (N, 3)): voxels that touch by a
+    face, an edge or a corner (8-connected in the slice, 26 in 3D) share a cluster.
+    Returns the cluster of each voxel (N,), 0..K-1, the largest first."""
+    if len(centres) == 0:
+        return np.zeros(0, dtype=np.int64)
+    idx = np.round(np.asarray(centres, dtype=np.float64) / voxel_size).astype(np.int64)
+    idx -= idx.min(axis=0)
+    occupied = np.zeros(idx.max(axis=0) + 1, dtype=bool)
+    occupied[tuple(idx.T)] = True
+    labels, _ = ndimage.label(occupied, structure=np.ones((3, 3, 3), dtype=bool))
+    of_voxel = labels[tuple(idx.T)] - 1
+    sizes = np.bincount(of_voxel)
+    rank = np.empty(len(sizes), dtype=np.int64)
+    rank[np.argsort(-sizes, kind="stable")] = np.arange(len(sizes))
+    return rank[of_voxel]
+
+
+class FrontierPlanner:
+    """Classic frontier exploration (B. Yamauchi, "A frontier-based approach for autonomous
+    exploration", CIRA 1997), on the same sensor, map, motion primitives and collision rule
+    as the information planners.
+
+    Every replan: the frontier voxels (unseen voxels face-adjacent to seen free ones,
+    :meth:`GaussianTSDF.frontiers`) are clustered into connected components; a cluster of
+    at least ``min_cluster`` voxels is a candidate, its goal the known-free cells within
+    ``reach`` of its voxels.  The goal is the candidate nearest by path length over known
+    free space (the wavefront from the robot's cell).  The robot drives there by the
+    primitives: the first primitive towards the node of a ``horizon``-deep primitive tree
+    nearest the goal along the wavefront (as :class:`FrontierNavigator` does).  On arrival
+    (the robot's cell is a goal cell) it turns a full circle in place (Yamauchi's sensor
+    sweep).  That visit is one try at the cluster; so is a drive that gets no closer for
+    ``progress_steps`` replans, and a goal no tree node gets closer to.  A cluster that has
+    had ``max_tries`` tries (tries are counted per wavefront cell of its voxels) and is
+    still there is dropped; one look-around counts for every cluster the robot has arrived
+    at (it does not turn again where it has just turned).  With no candidate left the plan has no first step and says
+    why.
+
+    ``Plan.best_value`` is the chosen cluster's size (frontier voxels).
+    """
+
+    #: the agent's frontier-goal fallback does not apply: it runs as its author describes
+    frontier_fallback = False
+
+    def __init__(self, config: FrontierPlannerConfig, tree: PrimitiveTree, max_nodes: int) -> None:
+        self.config = config
+        self.tree = tree
+        self.primitives = tree.primitives
+        self.predictor = tree.predictor
+        self.max_nodes = int(max_nodes)
+        self.grid = WavefrontGrid(tree.predictor, config.cell, tree.clearance, tree.planar)
+        self.tries = np.zeros(self.grid.shape, dtype=np.int64)  #: tries at the clusters with voxels in each cell
+        self._turns: list[MotionPrimitive] = []  # the look-around on arrival still to execute
+        self._target = np.zeros(self.grid.shape, dtype=bool)  # cells of the cluster being visited
+        self._closest = math.inf  # the nearest the drive to the target has come (cells)
+        self._no_progress = 0
+        self._target_size = 0.0  # its frontier voxels when the robot arrived
+        self._looked: np.ndarray | None = None  # the cell of the last look-around
+
+    def plan(self, T_world_body: np.ndarray) -> Plan:
+        """The next step from ``T_world_body`` (world from body) towards the nearest
+        reachable frontier cluster, a look-around turn, or none (no cluster left)."""
+        c = self.config
+        t_start = time.perf_counter()
+        root = np.asarray(T_world_body, dtype=np.float64)
+        self.predictor.refresh()
+        # Look around on arrival: a full turn in place, then the visit counts as a try.
+        if self._turns:
+            step = self._turns.pop(0)
+            if not self._turns:
+                self._tried(self._target)
+                self._looked = self.grid.cells(root[:3, 3])[0]
+            return self._plan(root[None], np.array([-1]), np.array([-1]), 0, step, self._target_size, t_start)
+        # Clusters: connected frontier voxels, large enough, not dropped.
+        tsdf = self.predictor.tsdf
+        frontiers = tsdf.frontiers(self.predictor.lo, self.predictor.hi)
+        labels = cluster_frontiers(frontiers, tsdf.voxel_size)
+        cells = self.grid.cells(frontiers)
+        candidates = []
+        for k in range(int(labels.max()) + 1 if len(labels) else 0):
+            mine = cells[labels == k]
+            if len(mine) >= c.min_cluster and self.tries[tuple(mine.T)].max() < c.max_tries:
+                candidates.append(mine)
+        if not candidates:
+            return self._stop(root, "no frontier cluster left", t_start)
+        # The nearest reachable cluster by path length over known free space.
+        node_poses, parent, prim = self.tree.grow(root, c.horizon, self.max_nodes)
+        free = self.grid.free(node_poses)
+        here = np.zeros(self.grid.shape, dtype=bool)
+        here[tuple(self.grid.cells(root[:3, 3])[0])] = True
+        from_robot = wavefront(free, here)
+        ranked = []
+        for mine in candidates:
+            mask = np.zeros(self.grid.shape, dtype=bool)
+            mask[tuple(mine.T)] = True
+            goal = self.grid.near(mask, c.reach) & free
+            d = from_robot[goal].min() if goal.any() else math.inf
+            if math.isfinite(d):
+                ranked.append((d, len(mine), mask, goal))
+        ranked.sort(key=lambda r: (r[0], -r[1]))
+        for d, size, mask, goal in ranked:
+            if goal[here].any():
+                # Arrived: look around (Yamauchi's sensor sweep), or count the visit at once
+                # where the robot has just looked around from this cell (it saw what it could).
+                self._target, self._closest, self._no_progress = mask, math.inf, 0
+                if self._looked is not None and here[tuple(self._looked)]:
+                    self._tried(mask)
+                    continue
+                self._target_size = float(size)
+                self._turns = full_turn(self.primitives) if c.look_around else []
+                if not self._turns:
+                    self._tried(mask)
+                    continue
+                return self._plan(root[None], np.array([-1]), np.array([-1]), 0, self._turns.pop(0),
+                                  float(size), t_start)
+            # Drive: the first primitive towards the tree node nearest the goal.
+            if not (mask & self._target).any():
+                self._target, self._closest, self._no_progress = mask, math.inf, 0
+            if d < self._closest:
+                self._closest, self._no_progress = d, 0
+            else:
+                self._no_progress += 1
+            best = self.grid.nearest_node(node_poses, wavefront(free, goal))
+            if best == 0 or self._no_progress >= c.progress_steps:
+                self._tried(mask)  # unreached: no node gets closer, or the drive stalled
+                self._closest, self._no_progress = math.inf, 0
+                continue
+            path = branch(parent, best)
+            return self._plan(node_poses, parent, prim, best, self.primitives[prim[path[0]]], float(size), t_start)
+        return self._stop(root, "no reachable frontier cluster left", t_start)
+
+    def _tried(self, mask: np.ndarray) -> None:
+        self.tries[mask] += 1
+
+    def _plan(self, node_poses, parent, prim, best, step, value, t_start) -> Plan:
+        path = [0] + branch(parent, best)
+        return Plan(step, value, node_poses[path], node_poses, parent, np.full(len(parent), np.nan),
+                    len(path) - 1, 0, 0.0, time.perf_counter() - t_start, len(parent), prim)
+
+    def _stop(self, root: np.ndarray, reason: str, t_start: float) -> Plan:
+        plan = self._plan(root[None], np.array([-1]), np.array([-1]), 0, None, 0.0, t_start)
+        plan.stop_reason = reason
+        return plan
 
 
 @njit(cache=True)
-def _wavefront(free, goal):
+def wavefront(free, goal):
     """Breadth-first distance (in 6-connected cell steps) from the goal cells through free cells."""
     nx, ny, nz = free.shape
     dist = np.full(free.shape, np.inf)
@@ -119,7 +297,7 @@ def _wavefront(free, goal):
                     dist[i, j, k] = 0.0
                     queue[tail, 0], queue[tail, 1], queue[tail, 2] = i, j, k
                     tail += 1
-    steps = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+    steps = _FACES
     while head < tail:
         i, j, k = queue[head, 0], queue[head, 1], queue[head, 2]
         head += 1

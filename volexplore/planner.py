@@ -12,7 +12,8 @@ first primitive towards the best node is returned.
 
 Every planner has one small interface (:class:`Planner`: the current body pose in, a
 :class:`Plan` with its first motion out, reading only the map through its predictor) and
-is built by :func:`build_planner` from ``[planner] kind``.
+grows its tree with :class:`PrimitiveTree` (the same primitives and collision rule for
+all); :func:`volexplore.planners.build_planner` builds the one ``[planner] kind`` names.
 """
 
 from __future__ import annotations
@@ -20,15 +21,15 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Protocol
 
 import numpy as np
 
-from .config import Config, PlannerConfig
+from .config import PlannerConfig
 from .errors import ConfigError
 from .kernels.prediction import tree_values
 from .predictor import MeasurementPredictor
-from .robot import T_BODY_CAMERA, MotionPrimitive
+from .robot import MotionPrimitive
 from .se3 import propagate_batch, so3_log
 
 
@@ -37,7 +38,7 @@ class Plan:
     """The result of one planning step."""
 
     first_step: MotionPrimitive | None  #: the primitive to execute, None if none is admissible
-    best_value: float  #: information of the best path, nats (eq. 22)
+    best_value: float  #: information of the best path, nats (eq. 22); a baseline's own score (see its docs)
     best_path: np.ndarray  #: (K, 4, 4) body poses from the root to the best node
     node_poses: np.ndarray  #: (N, 4, 4) body poses of all tree nodes (node 0 = root)
     parent: np.ndarray  #: (N,) parent node, -1 for the root
@@ -48,6 +49,7 @@ class Plan:
     plan_time_s: float
     visited: int  #: nodes whose path value was evaluated
     primitive: np.ndarray  #: (N,) index of the primitive that leads to each node, -1 for the root
+    stop_reason: str = ""  #: why ``first_step`` is None, where the planner says (e.g. no frontier cluster left)
 
     @property
     def num_nodes(self) -> int:
@@ -66,6 +68,8 @@ class Planner(Protocol):
     Register a new one in :data:`PLANNERS` under its ``[planner] kind``."""
 
     primitives: tuple[MotionPrimitive, ...]
+    #: whether the agent's frontier-goal fallback applies to its plans (the information planners)
+    frontier_fallback: bool
 
     def plan(self, T_world_body: np.ndarray) -> Plan:
         """A plan from ``T_world_body``; ``Plan.first_step`` is the motion to execute
@@ -73,26 +77,28 @@ class Planner(Protocol):
         ...
 
 
-class TreePlanner:
-    """Algorithm 1 with overlap pruning and branch-and-bound."""
+class PrimitiveTree:
+    """The motion-primitive tree every planner grows: poses reached from a parent pose by
+    one primitive of U (eq. 2), admitted only where the map knows the robot's ball free
+    along the whole primitive (the collision rule of Sec. VI, unknown space is not free)
+    and, in 3D, the body stays within ``max_tilt_deg`` of upright; at most one node per
+    pose cell (the overlap pruning of Sec. V).  Poses are world from body."""
 
     def __init__(self, config: PlannerConfig, primitives: tuple[MotionPrimitive, ...],
-                 predictor: MeasurementPredictor, T_body_sensor: np.ndarray, clearance: float,
-                 planar: bool) -> None:
+                 predictor: MeasurementPredictor, clearance: float, planar: bool) -> None:
         if not primitives:
             raise ConfigError("the planner needs at least one motion primitive")
         self.config = config
         self.primitives = tuple(primitives)
         self.predictor = predictor
-        self.T_body_sensor = np.asarray(T_body_sensor, dtype=np.float64)
         self.clearance = float(clearance)  # the robot radius: trunc_pos adds the safety margin (Sec. VI)
         self.planar = planar
-        self._v = np.array([p.v for p in self.primitives], dtype=np.float64)
-        self._w = np.array([p.omega for p in self.primitives], dtype=np.float64)
-        self._dt = np.array([p.duration for p in self.primitives], dtype=np.float64)
+        self.v = np.array([p.v for p in self.primitives], dtype=np.float64)
+        self.w = np.array([p.omega for p in self.primitives], dtype=np.float64)
+        self.dt = np.array([p.duration for p in self.primitives], dtype=np.float64)
+        self.length = np.array([p.length for p in self.primitives], dtype=np.float64)
 
-    # ------------------------------------------------------------------ tree
-    def _pose_keys(self, poses: np.ndarray) -> list[tuple]:
+    def pose_keys(self, poses: np.ndarray) -> list[tuple]:
         """Overlap-pruning cells of body poses: position, heading (and in 3D pitch/roll)."""
         c = self.config
         pos = np.round(poses[:, :3, 3] / c.prune_distance).astype(np.int64)
@@ -104,31 +110,83 @@ class TreePlanner:
         rotvec = np.round(so3_log(poses[:, :3, :3]) / angle).astype(np.int64)
         return [tuple(p) + tuple(r) for p, r in zip(pos, rotvec)]
 
-    def _expand(self, parents: np.ndarray, poses: list[np.ndarray], seen: set) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Children of ``parents``: (parent ids, primitive ids, end poses), admissible and unpruned."""
+    def admissible(self, parent_poses: np.ndarray, body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """End poses (Np, M, 4, 4) of every primitive from each parent pose (eq. 2), and
+        whether each is admissible (Np, M); ``body``: where the robot stands now."""
         c = self.config
-        parent_poses = np.stack([poses[i] for i in parents])
-        end = propagate_batch(parent_poses, self._v, self._w, self._dt)  # (Np, M, 4, 4), eq. (2)
+        end = propagate_batch(parent_poses, self.v, self.w, self.dt)  # (Np, M, 4, 4), eq. (2)
         n_par, n_prim = end.shape[:2]
         ok = np.ones((n_par, n_prim), dtype=bool)
         # Collision: the robot's ball must be known free along the whole primitive.
         for k in range(1, c.collision_samples + 1):
             mid = end if k == c.collision_samples else propagate_batch(
-                parent_poses, self._v, self._w, self._dt * (k / c.collision_samples))
+                parent_poses, self.v, self.w, self.dt * (k / c.collision_samples))
             ok &= self.predictor.known_free(mid[:, :, :3, 3].reshape(-1, 3), self.clearance,
-                                            body=poses[0][:3, 3]).reshape(n_par, n_prim)
+                                            body=body).reshape(n_par, n_prim)
         if not self.planar:
             tilt = np.degrees(np.arccos(np.clip(end[:, :, 2, 2], -1.0, 1.0)))
             ok &= tilt <= c.max_tilt_deg
+        return end, ok
+
+    def expand(self, parents: np.ndarray, poses: list[np.ndarray], seen: set) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Children of ``parents`` (indices into ``poses``, ``poses[0]`` the root): (parent
+        ids, primitive ids, end poses), admissible and in pose cells not in ``seen`` (which
+        takes their cells)."""
+        end, ok = self.admissible(np.stack([poses[i] for i in parents]), poses[0][:3, 3])
         pi, mi = np.nonzero(ok)
         cand = end[pi, mi]
         keep = []
-        for idx, key in enumerate(self._pose_keys(cand)):
+        for idx, key in enumerate(self.pose_keys(cand)):
             if key not in seen:
                 seen.add(key)
                 keep.append(idx)
         keep = np.asarray(keep, dtype=np.int64)
         return parents[pi[keep]], mi[keep], cand[keep] if len(keep) else np.zeros((0, 4, 4))
+
+    def grow(self, T_world_body: np.ndarray, depth: int, max_nodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The tree ``depth`` primitives deep from ``T_world_body``, breadth first, at most
+        ``max_nodes`` nodes: (node poses (N, 4, 4), parent (N,), primitive (N,)), node 0 the
+        root (parent and primitive -1)."""
+        poses = [np.asarray(T_world_body, dtype=np.float64)]
+        parent, prim = [-1], [-1]
+        seen = set(self.pose_keys(poses[0][None]))
+        level = np.array([0], dtype=np.int64)
+        for _ in range(depth):
+            if not len(level) or len(poses) >= max_nodes:
+                break
+            par, mi, child = self.expand(level, poses, seen)
+            child = child[: max_nodes - len(poses)]
+            level = np.arange(len(poses), len(poses) + len(child), dtype=np.int64)
+            poses.extend(child)
+            parent.extend(par[: len(child)].tolist())
+            prim.extend(mi[: len(child)].tolist())
+        return np.stack(poses), np.asarray(parent, dtype=np.int64), np.asarray(prim, dtype=np.int64)
+
+
+def branch(parent: np.ndarray, node: int) -> list[int]:
+    """The nodes from the root's child to ``node`` (empty for the root)."""
+    path = []
+    while node > 0:
+        path.append(node)
+        node = int(parent[node])
+    return path[::-1]
+
+
+class TreePlanner:
+    """Algorithm 1 with overlap pruning and branch-and-bound."""
+
+    #: the agent's frontier-goal fallback applies (see :class:`volexplore.agent.Agent`)
+    frontier_fallback = True
+
+    def __init__(self, config: PlannerConfig, primitives: tuple[MotionPrimitive, ...],
+                 predictor: MeasurementPredictor, T_body_sensor: np.ndarray, clearance: float,
+                 planar: bool) -> None:
+        self.config = config
+        self.tree = PrimitiveTree(config, primitives, predictor, clearance, planar)
+        self.primitives = self.tree.primitives
+        self.predictor = predictor
+        self.T_body_sensor = np.asarray(T_body_sensor, dtype=np.float64)
+        self.planar = planar
 
     # -------------------------------------------------------------- planning
     def plan(self, T_world_body: np.ndarray) -> Plan:
@@ -140,8 +198,8 @@ class TreePlanner:
         parent = [-1]
         prim = [-1]
         level = [0]
-        seen = set(self._pose_keys(poses[0][None]))
-        frontier = np.array([0], dtype=np.int64)
+        seen = set(self.tree.pose_keys(poses[0][None]))
+        open_nodes = np.array([0], dtype=np.int64)  # the last level: the nodes to expand next
         offsets = [np.zeros(2, dtype=np.int64)]  # the root has no view
         keys, prior, meas, gain = [], [], [], [np.zeros(1)]
         n_meas = 0
@@ -149,8 +207,8 @@ class TreePlanner:
         horizon = c.horizon
         built = 0
         while True:
-            while built < horizon and len(frontier) and len(poses) < c.max_nodes:
-                par, mi, child = self._expand(frontier, poses, seen)
+            while built < horizon and len(open_nodes) and len(poses) < c.max_nodes:
+                par, mi, child = self.tree.expand(open_nodes, poses, seen)
                 child = child[: max(0, c.max_nodes - len(poses))]
                 par, mi = par[: len(child)], mi[: len(child)]
                 built += 1
@@ -159,7 +217,7 @@ class TreePlanner:
                 parent.extend(par.tolist())
                 prim.extend(mi.tolist())
                 level.extend([built] * len(child))
-                frontier = np.arange(first_new, len(poses), dtype=np.int64)
+                open_nodes = np.arange(first_new, len(poses), dtype=np.int64)
                 if len(child):
                     t0 = time.perf_counter()
                     views = self.predictor.predict(child @ self.T_body_sensor)
@@ -172,17 +230,12 @@ class TreePlanner:
                     gain.append(views.gain)
             values, best, visited = self._evaluate(parent, level, offsets, keys, prior, meas, gain, built)
             best_value = float(values[best]) if best > 0 else 0.0
-            if best_value > c.info_min or horizon >= c.max_horizon or not len(frontier) \
+            if best_value > c.info_min or horizon >= c.max_horizon or not len(open_nodes) \
                     or len(poses) >= c.max_nodes:
                 break
             horizon += 1  # Algorithm 1, line 16: look one primitive further
         parent_a = np.asarray(parent, dtype=np.int64)
-        path = []
-        node = best
-        while node > 0:
-            path.append(node)
-            node = parent_a[node]
-        path = path[::-1]
+        path = branch(parent_a, best)
         node_poses = np.stack(poses)
         first = self.primitives[prim[path[0]]] if path else None
         return Plan(first, best_value, node_poses[[0] + path], node_poses, parent_a, values, horizon, n_meas,
@@ -203,23 +256,3 @@ class TreePlanner:
                            cat(keys, np.int64), cat(prior, np.float64), cat(meas, np.float64),
                            np.concatenate(gain), max_level, self.config.branch_and_bound,
                            self.predictor.tsdf.block_resolution)
-
-
-def _mi_tree(config: Config, predictor: MeasurementPredictor, primitives: tuple[MotionPrimitive, ...],
-             planar: bool) -> TreePlanner:
-    # The robot radius: trunc_pos adds the safety margin (Sec. VI).
-    return TreePlanner(config.planner, primitives, predictor, T_BODY_CAMERA, config.robot.radius, planar=planar)
-
-
-#: The planners by ``[planner] kind``: each builder takes (config, predictor, primitives, planar).
-PLANNERS: dict[str, Callable[..., Planner]] = {"mi_tree": _mi_tree}
-
-
-def build_planner(config: Config, predictor: MeasurementPredictor, primitives: tuple[MotionPrimitive, ...],
-                  planar: bool) -> Planner:
-    """The planner ``config.planner.kind`` names, over ``predictor`` (the map), moving by
-    ``primitives``; ``planar``: the robot lives in the slice plane (2D)."""
-    kind = config.planner.kind
-    if kind not in PLANNERS:
-        raise ConfigError(f"planner.kind must be one of {', '.join(sorted(PLANNERS))}, got {kind!r}")
-    return PLANNERS[kind](config, predictor, tuple(primitives), planar)

@@ -20,7 +20,7 @@ from .config import Config, SensorConfig
 from .errors import InputError
 from .kernels import prediction as P
 from .kernels.integration import PINHOLE
-from .kernels.queries import ball_known_free
+from .kernels.queries import ball_known_free, visible_unknown
 from .sensors import PinholeCamera, RowSensor, Sensor
 from .tsdf import GaussianTSDF, MapView, sensor_params
 
@@ -129,6 +129,19 @@ class MeasurementPredictor:
             P.pack(local, counts, *self._work, offsets[a:b], keys, prior, meas)
         total = int(offsets[-1])
         return PredictedViews(depth, kind, offsets, keys[:total], prior[:total], meas[:total], gain)
+
+    def visible_unknown(self, poses: np.ndarray, stride: int = 1) -> np.ndarray:
+        """The number of unknown voxels each view from ``poses`` (V, 4, 4) world-from-sensor
+        would see: the volumetric gain of next-best-view planning (see
+        :func:`volexplore.kernels.queries.visible_unknown`; ``stride``: the lattice step)."""
+        if self._view is None:
+            self.refresh()
+        v, t = self._view, self.tsdf
+        layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
+        poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+        return visible_unknown(self.kind, self.params, poses, float(self.sensor.min_range),
+                               float(self.sensor.max_range), v.key_origin, v.table, v.block_resolution,
+                               v.voxel_size, v.mean, v.state, self.lo, self.hi, layer_z, int(stride))
 
     def known_free(self, points: np.ndarray, radius: float, body: np.ndarray | None = None) -> np.ndarray:
         """Whether the robot (a ball of ``radius``) may stand at each point (N, 3); see

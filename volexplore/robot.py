@@ -29,6 +29,7 @@ __all__ = [
     "se3_primitives",
     "T_BODY_CAMERA",
     "sensor_pose",
+    "full_turn",
 ]
 
 
@@ -195,6 +196,15 @@ def sensor_pose(T_world_body: ArrayLike, T_body_sensor: ArrayLike = T_BODY_CAMER
     T_wb = check_pose_batch(T_world_body, "T_world_body")
     T_bs = check_pose(T_body_sensor, "T_body_sensor")
     return T_wb @ T_bs
+
+
+def full_turn(primitives: Sequence[MotionPrimitive]) -> list[MotionPrimitive]:
+    """A full turn in place: the first primitive that yaws left without moving, repeated
+    until it has turned 360 degrees (empty where there is none)."""
+    turn = [p for p in primitives if p.length == 0.0 and p.omega[2] > 0.0]
+    if not turn:
+        return []
+    return [turn[0]] * int(math.ceil(2.0 * math.pi / (turn[0].omega[2] * turn[0].duration)))
 
 
 def build_primitives(config: MotionConfig, planar: bool) -> tuple[MotionPrimitive, ...]:

@@ -1,5 +1,6 @@
 """Map queries: the collision check of robot positions (Sec. VI), the near-surface test
-of the coverage, and the frontier voxels (Sec. V)."""
+of the coverage, the frontier voxels (Sec. V), and the unknown voxels a view would see (the
+volumetric gain of the next-best-view baseline)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .integration import project
 from .voxels import SEEN_FREE, TSDF, UNKNOWN, block_shift, in_bounds, lookup, voxel_key
 
 
@@ -167,3 +169,80 @@ def frontier_keys(key_origin, table, res, vs, state, lo, hi, planar):
                         out[n] = voxel_key(jx, jy, jz)
                         n += 1
     return out[:n]
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def visible_unknown(kind, params, poses, min_range, max_range, key_origin, table, res, vs, mean, state, lo, hi,
+                    layer_z, stride):
+    """The volumetric gain of next-best-view planning (Bircher et al. 2016): for each view
+    (world from sensor, (V, 4, 4)), the number of unknown voxels inside the bounds whose
+    centre lies in the sensor's field of view (:func:`project`) at a z-depth in
+    ``[min_range, max_range]`` and whose line of sight from the sensor origin crosses no
+    occupied voxel (a TSDF voxel with mean <= 0, behind a surface).  Unknown voxels do not
+    block the line of sight (NBVP's optimistic rule).  Only voxels whose indices are
+    multiples of ``stride`` are tested, each standing for ``stride^dim`` voxels.  In the
+    planar mode (``layer_z`` a number) the voxels of the slice are tested as if at the
+    sensor's height."""
+    n = poses.shape[0]
+    out = np.zeros(n)
+    for v in prange(n):
+        out[v] = _visible_unknown_one(v, kind, params, poses, min_range, max_range, key_origin, table, res, vs,
+                                      mean, state, lo, hi, layer_z, stride)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _visible_unknown_one(v, kind, params, poses, min_range, max_range, key_origin, table, res, vs, mean, state,
+                         lo, hi, layer_z, stride):
+    planar = layer_z == layer_z
+    R = poses[v, :3, :3]
+    ox, oy, oz = poses[v, 0, 3], poses[v, 1, 3], poses[v, 2, 3]
+    # The lattice box around the origin within range and bounds.
+    i_lo = np.empty(3, dtype=np.int64)
+    i_hi = np.empty(3, dtype=np.int64)
+    origin = (ox, oy, oz)
+    for a in range(3):
+        first = max(origin[a] - max_range, lo[a])
+        last = min(origin[a] + max_range, hi[a])
+        i_lo[a] = int(math.ceil(first / vs / stride)) * stride
+        i_hi[a] = int(math.floor(last / vs / stride)) * stride
+    if planar:
+        i_lo[2] = i_hi[2] = int(round(layer_z / vs))
+    count = 0
+    for iz in range(i_lo[2], i_hi[2] + 1, stride):
+        for iy in range(i_lo[1], i_hi[1] + 1, stride):
+            for ix in range(i_lo[0], i_hi[0] + 1, stride):
+                # In view: project the centre into the sensor frame.
+                px, py = ix * vs, iy * vs
+                pz = oz if planar else iz * vs
+                dx, dy, dz = px - ox, py - oy, pz - oz
+                xc = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
+                yc = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+                zc = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+                if zc < min_range or zc > max_range:
+                    continue
+                _, _, ok = project(kind, params, xc, yc, zc, 0.5 * vs)
+                if not ok:
+                    continue
+                # Unknown: no block, or never observed.
+                idx = lookup(key_origin, table, res, ix, iy, iz)
+                if idx >= 0 and state[idx] != UNKNOWN:
+                    continue
+                # Line of sight: samples every half voxel; an occupied voxel on the way hides it.
+                dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+                steps = int(math.ceil(dist / (0.5 * vs)))
+                hidden = False
+                for k in range(1, steps):
+                    t = k / steps
+                    jx = int(round((ox + t * dx) / vs))
+                    jy = int(round((oy + t * dy) / vs))
+                    jz = iz if planar else int(round((oz + t * dz) / vs))
+                    if jx == ix and jy == iy and jz == iz:
+                        continue
+                    j = lookup(key_origin, table, res, jx, jy, jz)
+                    if j >= 0 and state[j] == TSDF and mean[j] <= 0.0:
+                        hidden = True
+                        break
+                if not hidden:
+                    count += 1
+    return count * float(stride) ** (2 if planar else 3)

@@ -1,0 +1,167 @@
+"""The baselines and the ablation (issue 10, part 2): classic frontier exploration
+(Yamauchi 1997), next-best-view exploration (NBVP, Bircher et al. 2016) and the
+horizon-1 information planner, on the same sensor, map, primitives and collision rule."""
+
+import math
+
+import numpy as np
+import pytest
+
+import volexplore as vx
+from volexplore.config import PLANNER_KINDS, Config, config_from_dict, load_config
+from volexplore.coverage import ObservableSet
+from volexplore.errors import ConfigError
+from volexplore.explorer import Explorer
+from volexplore.frontier import FrontierPlanner, cluster_frontiers
+from volexplore.nbv import NBVPlanner
+from volexplore.planner import PrimitiveTree, TreePlanner
+from volexplore.planners import PLANNERS
+from volexplore.predictor import MeasurementPredictor
+from volexplore.robot import T_BODY_CAMERA, differential_drive_primitives
+from volexplore.scene import Scene, random_circles_map
+from volexplore.se3 import pose_from_xyz_yaw
+from volexplore.world import World, exploration_bounds
+
+VOXEL = 0.05
+PRIMS = differential_drive_primitives([0.0, 0.5], [-0.8, 0.0, 0.8], 1.0)
+
+
+# ------------------------------------------------------------------ configuration
+def test_every_configured_kind_is_registered():
+    assert tuple(PLANNERS) == PLANNER_KINDS
+
+
+@pytest.mark.parametrize("table, message", [
+    ({"planner": {"kind": "rrt"}}, "planner.kind must be one of mi_tree, mi_greedy, frontier, nbv, got 'rrt'"),
+    ({"frontier_planner": {"max_tries": 0}}, "frontier_planner.max_tries must be >= 1"),
+    ({"frontier_planner": {"reach": -1.0}}, "frontier_planner.reach must be > 0"),
+    ({"nbv_planner": {"degressive_coeff": -0.1}}, "nbv_planner.degressive_coeff must be >= 0"),
+    ({"nbv_planner": {"initial_iterations": 50, "cutoff_iterations": 10}}, "nbv_planner: need 1 <= initial_iterations"),
+    ({"nbv_planner": {"gain_stride": 0}}, "nbv_planner.gain_stride must be >= 1"),
+    ({"nbv_planner": {"lambda": 0.5}}, "unknown key(s) in nbv_planner: lambda"),
+])
+def test_config_errors_name_the_key(table, message):
+    with pytest.raises(ConfigError) as err:
+        config_from_dict(table)
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_the_planner_is_chosen_by_config():
+    for kind in PLANNER_KINDS:
+        assert config_from_dict({"planner": {"kind": kind}}).planner.kind == kind
+
+
+# ------------------------------------------------------------------- clustering
+def test_frontier_voxels_cluster_by_face_edge_and_corner_contact():
+    idx = np.array([[0, 0, 0], [1, 0, 0], [2, 1, 0],  # a row, then a diagonal (corner) step: one cluster
+                    [10, 10, 0], [10, 11, 0],  # a second one
+                    [20, 0, 0], [22, 0, 0]])  # a gap of one voxel: two more
+    labels = cluster_frontiers(idx * VOXEL, VOXEL)
+    assert labels[0] == labels[1] == labels[2] == 0  # the largest first
+    assert labels[3] == labels[4] == 1
+    assert len(set(labels.tolist())) == 4 and labels[5] != labels[6]
+    assert len(cluster_frontiers(np.zeros((0, 3)), VOXEL)) == 0
+
+
+# --------------------------------------------------------------------- NBV gain
+def slice_map():
+    """A 2D slice map: seen free around the origin, and an occupied wall (TSDF voxels
+    behind a surface) across x = 0.4 m."""
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3, slice_height=0.5)
+    tsdf.mark_free(np.array([[0.0, 0.0, 0.5]]), 0.2)
+    wall = np.array([[0.4, y * VOXEL, 0.5] for y in range(-30, 31)])
+    tsdf.mark_free(wall, 0.01)  # allocates the wall's blocks
+    flat, _ = tsdf._flat_indices(np.round(wall / VOXEL).astype(np.int64))
+    mean, precision, state = tsdf._buffers()
+    mean[flat], precision[flat], state[flat] = -0.01, 1e4, vx.VoxelState.TSDF
+    return tsdf
+
+
+def test_nbv_gain_counts_the_unknown_voxels_in_view_in_front_of_the_wall():
+    tsdf = slice_map()
+    bounds = (np.array([-2.0, -2.0, 0.0]), np.array([2.0, 2.0, 1.0]))
+    row = vx.RowSensor(9, 80.0, min_range=0.12, max_range=0.82)  # depth limits off the voxel centres
+    pred = MeasurementPredictor(tsdf, row, sigma0=1.0, bounds=bounds)
+    T = pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.0) @ T_BODY_CAMERA  # looking along +x
+    # By hand: the slice's voxels at a z-depth (x) of 0.12 .. 0.82 m within 40 degrees of
+    # the axis, unknown, and in front of the wall (all of the wall's shadow is hidden).
+    ix, iy = np.meshgrid(np.arange(-40, 41), np.arange(-40, 41), indexing="ij")
+    x, y = ix * VOXEL, iy * VOXEL
+    in_view = (x >= 0.12) & (x <= 0.82) & (np.abs(np.degrees(np.arctan2(y, x))) <= 40.0)
+    pts = np.stack([x, y, np.full_like(x, 0.5)], axis=-1).reshape(-1, 3)
+    unknown = (tsdf.query(pts)[2] == vx.VoxelState.UNKNOWN).reshape(x.shape)
+    front = ix < 8
+    assert np.abs(np.abs(np.degrees(np.arctan2(y, x)))[in_view] - 40.0).min() > 1e-6  # no voxel on the edge
+    expected = int((in_view & unknown & front).sum())
+    assert 20 < expected < (in_view & unknown).sum()
+    assert pred.visible_unknown(T[None])[0] == expected
+    # Turned away (-x) there is no wall: every unknown voxel in view counts.
+    back = pose_from_xyz_yaw(0.0, 0.0, 0.5, math.pi) @ T_BODY_CAMERA
+    mirrored = int((in_view & (tsdf.query(pts * [-1, -1, 1])[2] == vx.VoxelState.UNKNOWN).reshape(x.shape)).sum())
+    assert pred.visible_unknown(back[None])[0] == mirrored
+    # A coarser lattice estimates the same count.
+    assert abs(pred.visible_unknown(T[None], stride=2)[0] - expected) < 0.25 * expected
+
+
+def nbv_planner(tsdf, seed):
+    bounds = (np.array([-2.0, -2.0, 0.0]), np.array([2.0, 2.0, 1.0]))
+    pred = MeasurementPredictor(tsdf, vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
+    tree = PrimitiveTree(Config().planner, PRIMS, pred, 0.2, planar=True)
+    return NBVPlanner(Config().nbv_planner, tree, T_BODY_CAMERA, seed=seed)
+
+
+def test_nbv_tree_is_admissible_and_reproducible_with_a_seed():
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3, slice_height=0.5)
+    tsdf.mark_free(np.array([[0.0, 0.0, 0.5]]), 1.2)  # a known free disc in unknown space
+    root = pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.3)
+    plans = [nbv_planner(tsdf, seed).plan(root) for seed in (7, 7, 8)]
+    a, b, c = plans
+    np.testing.assert_array_equal(a.node_poses, b.node_poses)
+    assert a.first_step == b.first_step and a.best_value == b.best_value
+    assert a.node_poses.shape != c.node_poses.shape or not np.array_equal(a.node_poses, c.node_poses)
+    # Every node lies in the known free disc (its ball too), the branch value is the
+    # discounted gain and the best branch sees unknown space.
+    assert np.linalg.norm(a.node_poses[:, :2, 3], axis=1).max() <= 1.2 - 0.2 + 1e-9
+    assert a.num_nodes > 10 and a.best_value > 0 and a.first_step is not None
+    assert a.values[0] == 0 and np.all(a.values[1:] >= a.values[a.parent[1:]] - 1e-12)
+
+
+def test_frontier_planner_stops_when_no_cluster_is_left():
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3, slice_height=0.5)
+    bounds = (np.array([-1.0, -1.0, 0.0]), np.array([1.0, 1.0, 1.0]))
+    tsdf.mark_free(np.array([[0.0, 0.0, 0.5]]), 2.0)  # everything in the bounds is known free
+    pred = MeasurementPredictor(tsdf, vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
+    tree = PrimitiveTree(Config().planner, PRIMS, pred, 0.2, planar=True)
+    plan = FrontierPlanner(Config().frontier_planner, tree, 1000).plan(pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.0))
+    assert plan.first_step is None and plan.stop_reason == "no frontier cluster left"
+
+
+# ---------------------------------------------------------------- exploration
+def small_room_run(kind: str, steps: int):
+    """A generated 5 m x 5 m room with two round obstacles, the 2D scenes' settings."""
+    scene = Scene.from_occupancy(random_circles_map(size=5.0, num_circles=2, seed=1), "room")
+    config = config_from_dict({"planner": {"kind": kind}, "explore": {"max_steps": steps}},
+                              base=load_config(vx.__path__[0] + "/../scenes/circles/explore.toml"))
+    world = World(scene, config.seed)
+    explorer = Explorer(world, config, bounds=exploration_bounds(config, world)[0])
+    explorer.coverage = ObservableSet.compute(
+        scene, start_xyz=explorer.T_world_body[:3, 3], robot_radius=config.robot.radius,
+        max_range=config.sensor.max_range, voxel_size=config.map.voxel_size, bounds=explorer.bounds, seed=0)
+    return explorer, explorer.run()
+
+
+@pytest.mark.parametrize("kind, steps", [("frontier", 80), ("nbv", 30), ("mi_greedy", 30)])
+def test_each_planner_explores_a_small_room(kind, steps):
+    explorer, result = small_room_run(kind, steps)
+    coverage = result.steps[-1].coverage
+    assert coverage >= 0.9, (kind, coverage, result.stop_reason)
+    assert min(s.clearance_m for s in result.steps) >= 0.2 - 1e-6  # the same collision rule held
+    # The frontier-goal fallback applies to the information planners only (the 2D
+    # scenes turn it off for them too).
+    assert explorer.agent.planner.frontier_fallback == (kind == "mi_greedy")
+    assert explorer.agent.navigator is None
+    if kind == "frontier":
+        assert result.stop_reason == "no frontier cluster left"
+    if kind == "mi_greedy":
+        assert isinstance(explorer.agent.planner, TreePlanner)
+        assert all(s.horizon == 1 for s in result.steps[1:] if s.planned)
