@@ -165,3 +165,35 @@ def test_each_planner_explores_a_small_room(kind, steps):
     if kind == "mi_greedy":
         assert isinstance(explorer.agent.planner, TreePlanner)
         assert all(s.horizon == 1 for s in result.steps[1:] if s.planned)
+
+
+def small_room_3d_run(kind: str, steps: int):
+    """A generated 3 m x 3 m room in 3D (1.5 m walls, a crate, no ceiling), a small camera."""
+    import open3d as o3d
+
+    def box(lo, hi):
+        b = o3d.geometry.TriangleMesh.create_box(*np.subtract(hi, lo))
+        return b.translate(lo)
+
+    mesh = box((0, 0, -0.1), (3, 3, 0))
+    for lo, hi in [((0, -0.1, 0), (3, 0, 1.5)), ((0, 3, 0), (3, 3.1, 1.5)), ((-0.1, 0, 0), (0, 3, 1.5)),
+                   ((3, 0, 0), (3.1, 3, 1.5)), ((1.8, 1.8, 0), (2.3, 2.3, 0.6))]:
+        mesh += box(lo, hi)
+    scene = Scene.from_mesh(mesh, "room3d")
+    config = config_from_dict({"sensor": {"kind": "camera", "width": 160, "height": 120, "planning_scale": 0.25},
+                               "planner": {"kind": kind, "horizon": 2, "max_horizon": 3},
+                               "explore": {"max_steps": steps, "start": [0.8, 0.8, 0.6, 0.5]}})
+    world = World(scene, config.seed)
+    explorer = Explorer(world, config, bounds=exploration_bounds(config, world)[0])
+    explorer.coverage = ObservableSet.compute(
+        scene, start_xyz=explorer.T_world_body[:3, 3], robot_radius=config.robot.radius,
+        max_range=config.sensor.max_range, voxel_size=config.map.voxel_size, bounds=explorer.bounds, seed=0)
+    return explorer.run()
+
+
+@pytest.mark.parametrize("kind", ["frontier", "nbv", "mi_greedy"])
+def test_each_planner_explores_a_small_room_in_3d(kind):
+    result = small_room_3d_run(kind, 50)
+    assert result.steps[-1].coverage >= 0.9, (kind, result.steps[-1].coverage, result.stop_reason)
+    assert result.steps[-1].path_length_m > 0.5  # it left the start after the look-around
+    assert min(s.clearance_m for s in result.steps) >= 0.2 - 1e-6

@@ -60,9 +60,11 @@ class WavefrontGrid:
         idx = np.floor((np.asarray(points, dtype=np.float64).reshape(-1, 3) - self.predictor.lo) / self.cell)
         return np.clip(idx.astype(np.int64), 0, self.shape - 1)
 
-    def free(self, node_poses: np.ndarray) -> np.ndarray:
+    def free(self, node_poses: np.ndarray, parent: np.ndarray | None = None) -> np.ndarray:
         """Known-free cells (the planner's collision rule at the cell centres, the robot
-        standing at ``node_poses[0]``), and the cells of the tree's nodes (admissible poses)."""
+        standing at ``node_poses[0]``), and the cells of the tree's nodes (admissible poses);
+        given the tree's ``parent``s, also the cells on the chord of every edge (admissible
+        all along), which keeps the tree connected where cell centres are not known free."""
         shape = self.shape
         ii = np.stack(np.meshgrid(*(np.arange(n) for n in shape), indexing="ij"), axis=-1).reshape(-1, 3)
         centres = self.predictor.lo + (ii + 0.5) * self.cell
@@ -70,6 +72,11 @@ class WavefrontGrid:
             centres[:, 2] = node_poses[0, 2, 3]
         free = self.predictor.known_free(centres, self.clearance, body=node_poses[0, :3, 3]).reshape(shape)
         free[tuple(self.cells(node_poses[:, :3, 3]).T)] = True
+        if parent is not None and len(parent) > 1:
+            a, b = node_poses[parent[1:], :3, 3], node_poses[1:, :3, 3]
+            k = int(math.ceil(np.linalg.norm(b - a, axis=1).max() / (0.5 * self.cell))) + 1
+            t = np.linspace(0.0, 1.0, k)[None, :, None]
+            free[tuple(self.cells((a[:, None] + t * (b - a)[:, None]).reshape(-1, 3)).T)] = True
         return free
 
     def near(self, mask: np.ndarray, reach: float) -> np.ndarray:
@@ -224,7 +231,7 @@ class FrontierPlanner:
             return self._stop(root, "no frontier cluster left", t_start)
         # The nearest reachable cluster by path length over known free space.
         node_poses, parent, prim = self.tree.grow(root, c.horizon, self.max_nodes)
-        free = self.grid.free(node_poses)
+        free = self.grid.free(node_poses, parent)
         here = np.zeros(self.grid.shape, dtype=bool)
         here[tuple(self.grid.cells(root[:3, 3])[0])] = True
         from_robot = wavefront(free, here)
