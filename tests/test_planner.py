@@ -256,11 +256,13 @@ def test_planning_never_reads_the_ground_truth(scene_name, monkeypatch):
 
 
 def test_the_planner_is_chosen_by_its_kind():
-    """``[planner] kind`` picks the planner from the registry ("mi_tree" only, for now);
-    an unknown kind is a configuration error that names the known ones."""
+    """``[planner] kind`` picks the planner from the registry; an unknown kind is a
+    configuration error that names the known ones (from a file, a dict, or the registry)."""
+    import dataclasses
+
     from volexplore.config import config_from_dict
     from volexplore.errors import ConfigError
-    from volexplore.planner import PLANNERS, build_planner
+    from volexplore.planners import PLANNERS, build_planner
     from volexplore.predictor import MeasurementPredictor
     from volexplore.robot import build_primitives
 
@@ -269,8 +271,12 @@ def test_the_planner_is_chosen_by_its_kind():
     predictor = MeasurementPredictor(tsdf, vx.PinholeCamera.from_fov(32, 24, 58.0, 45.0), 1.0,
                                      (np.zeros(3), np.ones(3)))
     primitives = build_primitives(cfg.motion, planar=False)
-    assert sorted(PLANNERS) == ["mi_tree"]
+    assert list(PLANNERS) == ["mi_tree", "mi_greedy", "frontier", "nbv"]
     planner = build_planner(cfg, predictor, primitives, planar=False)
     assert isinstance(planner, TreePlanner) and planner.primitives == primitives
     with pytest.raises(ConfigError, match="planner.kind must be one of mi_tree"):
-        build_planner(config_from_dict({"planner": {"kind": "nbv"}}), predictor, primitives, planar=False)
+        config_from_dict({"planner": {"kind": "rrt"}})
+    bogus = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner))
+    bogus.planner.kind = "rrt"  # past the config's own check
+    with pytest.raises(ConfigError, match="planner.kind must be one of mi_tree"):
+        build_planner(bogus, predictor, primitives, planar=False)
