@@ -12,15 +12,14 @@ from volexplore import sweep
 from volexplore.cli import main
 from volexplore.compare import mean_std, time_to_coverage, write_comparison
 from volexplore.errors import VolexploreError
-from volexplore.planner import PLANNERS
 from volexplore.sweep import (PROGRESS_FILE, RUN_SCHEMA, RUNS_FILE, parse_seeds, plan_sweep, read_table,
                               run_sweep)
 
 SCENES = ["circles", "hallway"]
 SEEDS = [0, 1]
 STEPS = 6
-#: Two planners where the ablation is registered (the baselines' branch), else the paper's alone.
-PLANNERS_UNDER_TEST = ["mi_tree", "mi_greedy"] if "mi_greedy" in PLANNERS else ["mi_tree"]
+#: The paper's planner and its horizon-1 ablation (the cheapest two).
+PLANNERS_UNDER_TEST = ["mi_tree", "mi_greedy"]
 #: What differs between two executions of the same run: timings and the code's description.
 NOT_DETERMINISTIC = {"wall_time_s", "plan_time_median_s", "plan_time_p95_s", "code_version"}
 
@@ -87,12 +86,11 @@ def test_ray_and_sequential_give_the_same_rows(sequential_sweep, ray_sweep, task
     assert len(read_table(seq_dir / PROGRESS_FILE)) == len(tasks) * (STEPS + 1)
 
 
-@pytest.mark.skipif("mi_greedy" not in PLANNERS, reason="needs a second planner: 'mi_greedy' is not registered "
-                                                       "in volexplore.planner.PLANNERS (the baselines' branch)")
 def test_the_tiny_sweep_compares_two_planners(sequential_sweep):
     _, report = sequential_sweep
     assert {r["planner"] for r in report.rows} == {"mi_tree", "mi_greedy"}
-    assert len({r["config_hash"] for r in report.rows}) == len(report.rows)
+    # Each (scene, configuration) once: the two 2D builtins may share a configuration.
+    assert len({(r["scene"], r["config_hash"]) for r in report.rows}) == len(report.rows)
 
 
 def test_a_task_that_raises_inside_ray_is_recorded_as_failed(ray_sweep, failing_task, tasks):

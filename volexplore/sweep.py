@@ -52,7 +52,7 @@ import pyarrow.parquet as pq
 from . import __version__
 from .config import config_from_dict
 from .errors import ConfigError, SceneError, VolexploreError
-from .planner import PLANNERS
+from .planners import PLANNERS
 from .runner import check_writable, run_exploration, scene_config, write_json
 from .scene import BUILTIN_SCENES, MAP_EXTENSIONS, MESH_EXTENSIONS, Scene
 
