@@ -589,11 +589,28 @@ class GaussianTSDF:
         facing = ((back_state == VoxelState.UNKNOWN) | ((back_state == VoxelState.TSDF) & (mean_buf[back] < mu))
                   | ((back_state == VoxelState.SEEN_FREE) & (mu > -0.75 * vs)))
         is_free = found & (state_buf[front] == VoxelState.SEEN_FREE) & facing
-        free, pair = np.unique(front[is_free], return_inverse=True)
-        value = np.bincount(pair, weights=vs + mu[is_free], minlength=len(free)) / np.maximum(
-            np.bincount(pair, minlength=len(free)), 1)
+        free, value = _average_by_index(front[is_free], vs + mu[is_free])
+        # Likewise behind a voxel v less than a voxel in front of a surface whose voxel
+        # behind it was never updated (a floor seen at grazing incidence: eq. (7)'s negative
+        # band, trunc_neg along the ray, is only c trunc_neg thick across the surface).  That
+        # unknown voxel takes the value of the field extended linearly across v from the voxel
+        # f in front of v (2 mu_v - mu_f; exact for a plane), or mu_v - voxel where f is seen
+        # free; it takes part only where that puts the crossing between the two.
+        ahead = np.abs(mean) < vs
+        front_keys = np.round(centres[ahead] / vs).astype(np.int64)
+        mu_v = np.repeat(mean[ahead], len(steps))
+        under, under_found = self._flat_indices((front_keys[:, None, :] - steps[None]).reshape(-1, 3))
+        over, over_found = self._flat_indices((front_keys[:, None, :] + steps[None]).reshape(-1, 3))
+        under, over = np.where(under_found, under, 0), np.where(over_found, over, 0)
+        over_state = np.where(over_found, state_buf[over], VoxelState.UNKNOWN)
+        extended = np.where(over_state == VoxelState.TSDF, 2.0 * mu_v - mean_buf[over], mu_v - vs)
+        is_unknown = (under_found & (state_buf[under] == VoxelState.UNKNOWN) & (extended < 0.0)
+                      & ((over_state == VoxelState.TSDF) | (over_state == VoxelState.SEEN_FREE)))
+        unseen, unseen_value = _average_by_index(under[is_unknown], extended[is_unknown])
         mean_buf[free] = np.maximum(value, 0.1 * vs)
         prec_buf[free] = np.finfo(np.float32).tiny
+        mean_buf[unseen] = np.minimum(unseen_value, -0.1 * vs)
+        prec_buf[unseen] = np.finfo(np.float32).tiny
         try:
             return self._grid.extract_triangle_mesh(weight_threshold=np.finfo(np.float32).tiny / 2).to_legacy()
         except RuntimeError as exc:
@@ -604,6 +621,8 @@ class GaussianTSDF:
         finally:
             mean_buf[free] = 0.0
             prec_buf[free] = 0.0
+            mean_buf[unseen] = 0.0
+            prec_buf[unseen] = 0.0
 
     def _extract_slice_mesh(self) -> o3d.geometry.TriangleMesh:
         import contourpy
@@ -896,3 +915,10 @@ def build_tsdf(config: Config, slice_height: float | None = None, *, exploring: 
                             block_resolution=m.block_resolution, slice_height=slice_height)
     except ValueError as exc:
         raise ConfigError(f"map: {exc}") from exc
+
+
+def _average_by_index(index: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct entries of ``index`` and the mean of ``values`` over each."""
+    unique, pair = np.unique(index, return_inverse=True)
+    total = np.bincount(pair, weights=values, minlength=len(unique))
+    return unique, total / np.maximum(np.bincount(pair, minlength=len(unique)), 1)
