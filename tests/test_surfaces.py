@@ -1,6 +1,8 @@
 """Closed surfaces at any incidence (the normal-corrected distance of the Gaussian TSDF,
-see ``volexplore.kernels.integration.integrate_blocks``), measured on generated furnished rooms whose
-floors and tables lie off the voxel-centre planes and are seen at grazing angles."""
+see ``volexplore.kernels.integration.integrate_blocks``, and the mesh extraction's linear
+extension of the field into the unknown voxels behind a surface, ``GaussianTSDF.extract_mesh``),
+measured on generated furnished rooms whose floors and tables lie off the voxel-centre planes
+and are seen at grazing angles."""
 
 import math
 
@@ -89,13 +91,58 @@ def test_normal_corrected_mean_is_the_distance_to_an_oblique_plane():
     assert below.sum() > 20  # the voxel layer under the floor's zero crossing
 
 
-def furnished_mapping(seed, monkeypatch=None, ones=False, views=16):
+def no_extension(monkeypatch):
+    """The mutation: mesh extraction without the linear extension into unknown voxels."""
+    monkeypatch.setattr(vx.GaussianTSDF, "_unknown_behind",
+                        lambda self, centres, mean: (np.zeros(0, np.int64), np.zeros(0)))
+
+
+def furnished_mapping(seed, monkeypatch=None, ones=False, views=16, normal_corrected=True):
     cam = vx.PinholeCamera.from_fov(320, 240, 58.0, 45.0, min_range=0.5, max_range=4.5)
     scene = vx.Scene.from_mesh(furnished_room(seed), "furnished")
     if ones:
         monkeypatch.setattr(K, "incidence_factors", lambda kind, params, d, vs, floor, noise: np.ones(d.shape, np.float32))
+        no_extension(monkeypatch)
     poses = scripted_views(scene, views, seed=seed)
-    return map_views(scene, cam, poses, vx.GaussianTSDF(VOXEL, trunc_pos=0.3), np.random.default_rng(seed))
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3, normal_corrected=normal_corrected)
+    return map_views(scene, cam, poses, tsdf, np.random.default_rng(seed))
+
+
+def test_a_grazing_floor_of_an_eq7_map_is_closed_by_the_linear_extension(monkeypatch):
+    """Eq. (7) as printed (exploration's map), a floor at z = 0.19 m seen only at 15-25
+    degrees: the voxels below its zero crossing lie outside the negative band along the
+    ray.  The extracted mesh still covers the floor, within a few millimetres of it (the
+    field extended linearly across the last voxel is exact for a plane); without the
+    extension most of it is missing."""
+    cam = vx.PinholeCamera.from_fov(160, 120, 58.0, 45.0, min_range=0.3, max_range=8.0)
+    floor_z = 0.19
+    scene, _ = plane_scene((0.0, 0.0, 1.0), floor_z)
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3, normal_corrected=False)
+    for yaw in np.radians([-30.0, 0.0, 30.0]):
+        T = np.eye(4)
+        tilt = math.radians(20)
+        R = np.array([[0, -math.sin(tilt), math.cos(tilt)], [-1, 0, 0], [0, -math.cos(tilt), -math.sin(tilt)]])
+        Rz = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])
+        T[:3, :3], T[:3, 3] = Rz @ R, (0.0, 0.0, 1.2)
+        tsdf.integrate(scene.render_depth(cam, T), cam, T)
+    # Floor patch 3-5 m ahead (15 degrees down at 4 m): every sample near the mesh.
+    samples = np.stack(np.meshgrid(np.linspace(3.0, 5.0, 21), np.linspace(-0.8, 0.8, 17), [floor_z]),
+                       axis=-1).reshape(-1, 3)
+
+    def gaps(mesh):
+        import open3d as o3d
+        rc = o3d.t.geometry.RaycastingScene()
+        rc.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
+        return rc.compute_distance(o3d.core.Tensor(samples.astype(np.float32))).numpy()
+
+    mesh = tsdf.extract_mesh()
+    assert np.mean(gaps(mesh) <= 0.05) >= 0.95 and np.mean(gaps(mesh) <= 0.01) >= 0.85
+    v = np.asarray(mesh.vertices)
+    patch = (v[:, 0] > 3.0) & (v[:, 0] < 5.0) & (np.abs(v[:, 1]) < 0.8)
+    assert np.abs(v[patch, 2] - floor_z).mean() < 0.005
+    no_extension(monkeypatch)
+    tsdf._mesh = None  # the cached extraction
+    assert np.mean(gaps(tsdf.extract_mesh()) <= 0.05) < 0.3
 
 
 @pytest.mark.parametrize("seed", [0, 3])

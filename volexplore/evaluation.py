@@ -43,6 +43,11 @@ def mesh_samples(mesh: o3d.geometry.TriangleMesh, n: int, seed: int = 0) -> np.n
     if len(triangles) == 0:
         return np.zeros((0, 3))
     a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    # The same samples whatever order the triangles come in (Open3D's parallel marching cubes
+    # emits them in no fixed order): triangles sorted by centroid.
+    centroid = np.round((a + b + c) / 3.0, 9)
+    order = np.lexsort(centroid.T[::-1])
+    a, b, c = a[order], b[order], c[order]
     area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
     rng = np.random.default_rng(seed)
     tri = rng.choice(len(triangles), size=n, p=area / area.sum())

@@ -576,7 +576,7 @@ class GaussianTSDF:
         vs = self.voxel_size
         near = (mean <= 0.0) & (mean > -vs)
         behind = np.round(centres[near] / vs).astype(np.int64)
-        steps = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+        steps = FACE_STEPS
         mu = np.repeat(mean[near], len(steps))
         front, found = self._flat_indices((behind[:, None, :] + steps[None]).reshape(-1, 3))
         back, back_found = self._flat_indices((behind[:, None, :] - steps[None]).reshape(-1, 3))
@@ -590,23 +590,7 @@ class GaussianTSDF:
                   | ((back_state == VoxelState.SEEN_FREE) & (mu > -0.75 * vs)))
         is_free = found & (state_buf[front] == VoxelState.SEEN_FREE) & facing
         free, value = _average_by_index(front[is_free], vs + mu[is_free])
-        # Likewise behind a voxel v less than a voxel in front of a surface whose voxel
-        # behind it was never updated (a floor seen at grazing incidence: eq. (7)'s negative
-        # band, trunc_neg along the ray, is only c trunc_neg thick across the surface).  That
-        # unknown voxel takes the value of the field extended linearly across v from the voxel
-        # f in front of v (2 mu_v - mu_f; exact for a plane), or mu_v - voxel where f is seen
-        # free; it takes part only where that puts the crossing between the two.
-        ahead = np.abs(mean) < vs
-        front_keys = np.round(centres[ahead] / vs).astype(np.int64)
-        mu_v = np.repeat(mean[ahead], len(steps))
-        under, under_found = self._flat_indices((front_keys[:, None, :] - steps[None]).reshape(-1, 3))
-        over, over_found = self._flat_indices((front_keys[:, None, :] + steps[None]).reshape(-1, 3))
-        under, over = np.where(under_found, under, 0), np.where(over_found, over, 0)
-        over_state = np.where(over_found, state_buf[over], VoxelState.UNKNOWN)
-        extended = np.where(over_state == VoxelState.TSDF, 2.0 * mu_v - mean_buf[over], mu_v - vs)
-        is_unknown = (under_found & (state_buf[under] == VoxelState.UNKNOWN) & (extended < 0.0)
-                      & ((over_state == VoxelState.TSDF) | (over_state == VoxelState.SEEN_FREE)))
-        unseen, unseen_value = _average_by_index(under[is_unknown], extended[is_unknown])
+        unseen, unseen_value = self._unknown_behind(centres, mean)
         mean_buf[free] = np.maximum(value, 0.1 * vs)
         prec_buf[free] = np.finfo(np.float32).tiny
         mean_buf[unseen] = np.minimum(unseen_value, -0.1 * vs)
@@ -623,6 +607,44 @@ class GaussianTSDF:
             prec_buf[free] = 0.0
             mean_buf[unseen] = 0.0
             prec_buf[unseen] = 0.0
+
+    def _unknown_behind(self, centres: np.ndarray, mean: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The unknown voxels that mesh extraction lets take part behind near-surface TSDF
+        voxels (``centres``, ``mean``), and their values: flat buffer indices and values."""
+        vs = self.voxel_size
+        steps = FACE_STEPS
+        mean_buf, _, state_buf = self._buffers()
+        # Behind a voxel v within half a voxel of a surface, where the voxel behind v
+        # was never updated (a floor seen at grazing incidence: eq. (7)'s negative band,
+        # trunc_neg along the ray, is only c trunc_neg thick across the surface).  That unknown
+        # voxel takes the field extended linearly across v from the voxel f in front of v
+        # (mu_v minus the rise from v to f: 2 mu_v - mu_f where f is a TSDF voxel, exact for a
+        # plane), where that is negative.  v on either side of the crossing does it, so every
+        # cube around the crossing is complete.  Measured in tools/bench_surfaces.py and on
+        # exploration maps (README, "Surfaces").
+        ahead = np.abs(mean) < 0.5 * self.trunc_pos  # a coarse cut before the look-ups
+        front_keys = np.round(centres[ahead] / vs).astype(np.int64)
+        mu_v = np.repeat(mean[ahead], len(steps))
+        under, under_found = self._flat_indices((front_keys[:, None, :] - steps[None]).reshape(-1, 3))
+        over, over_found = self._flat_indices((front_keys[:, None, :] + steps[None]).reshape(-1, 3))
+        under, over = np.where(under_found, under, 0), np.where(over_found, over, 0)
+        over_state = np.where(over_found, state_buf[over], VoxelState.UNKNOWN)
+        # The rise of the field over the voxel from v to f, and whether the crossing lies
+        # within half a voxel of v.  A normal-corrected map's values are distances across the
+        # surface: |mu_v| itself is compared, and where f is seen free the rise is a voxel.
+        # Eq. (7)'s values run along the ray (1 / c times the distance): the rise rescales them,
+        # and where f is seen free the field rose past trunc_pos.
+        if self.normal_corrected:
+            rise = np.where(over_state == VoxelState.TSDF, mean_buf[over] - mu_v, vs)
+            near_crossing = np.abs(mu_v) < 0.5 * vs
+        else:
+            rise = np.where(over_state == VoxelState.TSDF, mean_buf[over] - mu_v,
+                            np.maximum(vs, self.trunc_pos - mu_v))
+            near_crossing = np.abs(mu_v) < 0.5 * rise
+        extended = mu_v - rise
+        is_unknown = (under_found & (state_buf[under] == VoxelState.UNKNOWN) & (extended < 0.0) & near_crossing
+                      & ((over_state == VoxelState.TSDF) | (over_state == VoxelState.SEEN_FREE)))
+        return _average_by_index(under[is_unknown], extended[is_unknown])
 
     def _extract_slice_mesh(self) -> o3d.geometry.TriangleMesh:
         import contourpy
@@ -915,6 +937,10 @@ def build_tsdf(config: Config, slice_height: float | None = None, *, exploring: 
                             block_resolution=m.block_resolution, slice_height=slice_height)
     except ValueError as exc:
         raise ConfigError(f"map: {exc}") from exc
+
+
+#: The six face neighbours of a voxel, in voxel index steps.
+FACE_STEPS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
 
 
 def _average_by_index(index: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
