@@ -87,6 +87,9 @@ def test_short_3d_exploration_of_a_furnished_room_off_the_voxel_planes(tmp_path)
     assert data["look_around_steps"] <= 32 and data["path_length_m"] > 0.5
     assert data["min_clearance_m"] >= 0.2
     assert 0 < data["accuracy_m"] < 0.01 and data["completeness"] > 0.3
+    # Completeness within 1, 2.5, 5 and 10 cm, growing with the threshold; 10 cm is two voxels.
+    within = [data[f"completeness_{mm}mm"] for mm in ("10", "25", "50", "100")]
+    assert within == sorted(within) and within[-1] == data["completeness"]
 
 
 @pytest.mark.slow

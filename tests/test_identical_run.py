@@ -2,7 +2,10 @@
 seed and configuration give the same run, bit for bit.  The expected figures were
 computed by the code before it (main at ce5df87, whose 2D slice keeps eq. 7 as printed;
 the branch matched 484fcb5 the same way before merging it): a short 2D run of the
-circles scene and a short 3D run of two generated rooms."""
+circles scene and a short 3D run of two generated rooms.  The 3D run's map statistics were
+pinned again (its trajectory unchanged) when the incidence factors' kernel stopped depending
+on the order in which numba compiled the kernels (``kernels.integration._incidence_row``):
+before, they differed by up to 0.7 % between processes."""
 
 import hashlib
 
@@ -57,16 +60,8 @@ def test_a_short_3d_run_is_the_one_before_the_redesign():
                                "planner": {"horizon": 2, "max_horizon": 3}, "explore": {"max_steps": 40},
                                "map": {"normal_corrected": True}})  # as recorded (exploration's default is off now)
     out = run_exploration(vx.Scene.from_mesh(two_rooms(), "rooms"), config, scene_label="rooms", progress=False)
-    got = fingerprint(out)
-    # The trajectory is pinned bit for bit.  The map statistics of this normal-corrected 3D run
-    # were seen to differ by 0.1 % between processes whose numba kernels were compiled in a
-    # different order (141565 and 141695 TSDF cells on the same trajectory, an open defect, see the
-    # README): they are compared to 0.2 %.
-    stats = {k: got.pop(k) for k in ("entropy", "tsdf_cells", "seen_cells", "coverage")}
-    assert got == {"steps": 40, "look_around_steps": 32, "trajectory_sha256": "0677a60d8dc944f6",
-                   "path_length_m": 2.8, "min_clearance_m": 0.3904670774936676}
-    expected = {"entropy": -601764.9774779533, "tsdf_cells": 141565, "seen_cells": 916312,
-                "coverage": 0.7960483974771528}
-    for k, v in expected.items():
-        assert stats[k] == pytest.approx(v, rel=2e-3), k
+    assert fingerprint(out) == {
+        "steps": 40, "look_around_steps": 32, "trajectory_sha256": "0677a60d8dc944f6",
+        "entropy": -602306.4195108943, "tsdf_cells": 141695, "seen_cells": 916442,
+        "coverage": 0.7960805766507916, "path_length_m": 2.8, "min_clearance_m": 0.3904670774936676}
     assert out["bounds_from"] == "scene"

@@ -104,6 +104,10 @@ def cmd_explore(args: argparse.Namespace) -> int:
           f"{summary['path_length_m']:.1f} m, coverage {summary['coverage'] * 100:.1f}%, "
           f"median plan {1000 * float(np.median(summary['plan_time_s'] or [0])):.1f} ms; "
           f"stopped: {summary['stop_reason']}")
+    if "accuracy_m" in summary:  # 3D: the reconstruction against the observable ground truth
+        within = "  ".join(f"{k[len('completeness_'):]} {v * 100:.1f}%" for k, v in summary.items()
+                           if k.startswith("completeness_"))
+        print(f"  surface: accuracy {summary['accuracy_m'] * 1000:.2f} mm; completeness within {within}")
     return 1 if summary.get("output_errors") else 0
 
 

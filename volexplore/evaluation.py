@@ -132,10 +132,14 @@ class ReconstructionQuality:
     map_blocks: int  #: allocated voxel blocks
     map_bytes: int  #: bytes of the map's voxel buffers
     seen_volume_m3: float  #: volume of the voxels observed at all (seen free or TSDF)
+    #: completeness at each of :data:`COMPLETENESS_THRESHOLDS` (threshold in m -> fraction)
+    completeness_at: dict[float, float] = field(default_factory=dict)
 
     def metrics(self) -> dict[str, float]:
-        """The quality as scalar metrics (for recordings and summaries)."""
+        """The quality as scalar metrics (for recordings and summaries); completeness within
+        each threshold as ``completeness_10mm``, ``completeness_25mm``, ..."""
         return {"accuracy_m": self.accuracy_m, "completeness": self.completeness,
+                **{f"completeness_{t * 1000:g}mm": c for t, c in self.completeness_at.items()},
                 "map_blocks": float(self.map_blocks), "map_bytes": float(self.map_bytes),
                 "seen_volume_m3": self.seen_volume_m3}
 
@@ -151,4 +155,5 @@ def reconstruction_quality(tsdf, scene: Scene, observable_surface: np.ndarray, *
     quality = surface_quality(tsdf.extract_mesh(), scene, observable_surface, 2.0 * tsdf.voxel_size,
                               num_samples=num_samples, seed=seed)
     return ReconstructionQuality(quality.accuracy_m, quality.completeness, quality.threshold_m, tsdf.num_blocks,
-                                 tsdf.memory_bytes, tsdf.num_seen_cells * tsdf.voxel_size ** 3)
+                                 tsdf.memory_bytes, tsdf.num_seen_cells * tsdf.voxel_size ** 3,
+                                 quality.completeness_at)

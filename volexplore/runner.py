@@ -162,7 +162,7 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
            "bounds": [b.tolist() for b in bounds], "bounds_from": bounds_from}
     if quality:  # 3D: the final reconstruction quality, and its history
         out.update(accuracy_m=quality[-1]["accuracy_m"], completeness=quality[-1]["completeness"],
-                   quality=quality)
+                   **{k: v for k, v in quality[-1].items() if k.startswith("completeness_")}, quality=quality)
     outputs = []
     if save_map:
         out["map_file"] = str(map_file_path(save_map))

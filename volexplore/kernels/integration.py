@@ -160,9 +160,18 @@ def incidence_factors(kind, params, depth2d, voxel_size, floor, noise_coeff):
     out = np.ones((h, w), dtype=np.float32)
     f = params[0] if kind == PINHOLE else 1.0 / params[1]  # pixels per unit of the image plane
     for r in prange(h):
-        for c in range(w):
-            out[r, c] = incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff)
+        _incidence_row(kind, params, depth2d, r, f, voxel_size, floor, noise_coeff, out)
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def _incidence_row(kind, params, depth2d, r, f, voxel_size, floor, noise_coeff, out):
+    """Row ``r`` of :func:`incidence_factors` (a plain function, as :func:`_integrate_block`:
+    inlined into the ``prange`` loop, numba's parfor transformation compiled the stencil
+    differently depending on which kernels had been compiled before, and the factors, hence
+    the maps, differed between processes)."""
+    for c in range(depth2d.shape[1]):
+        out[r, c] = incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
