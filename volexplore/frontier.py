@@ -76,7 +76,14 @@ class WavefrontGrid:
             a, b = node_poses[parent[1:], :3, 3], node_poses[1:, :3, 3]
             k = int(math.ceil(np.linalg.norm(b - a, axis=1).max() / (0.5 * self.cell))) + 1
             t = np.linspace(0.0, 1.0, k)[None, :, None]
-            free[tuple(self.cells((a[:, None] + t * (b - a)[:, None]).reshape(-1, 3)).T)] = True
+            chord = self.cells((a[:, None] + t * (b - a)[:, None]).reshape(-1, 3)).reshape(len(a), k, 3)
+            # Face-connected: between two samples a cell apart diagonally, the cells that change
+            # one axis at a time (the wavefront steps across faces only).
+            p, q = chord[:, :-1], chord[:, 1:]
+            steps = [np.concatenate([q[..., :1], p[..., 1:]], axis=-1),
+                     np.concatenate([q[..., :2], p[..., 2:]], axis=-1)]
+            for cells in [chord] + steps:
+                free[tuple(cells.reshape(-1, 3).T)] = True
         return free
 
     def near(self, mask: np.ndarray, reach: float) -> np.ndarray:
