@@ -136,6 +136,25 @@ def test_frontier_planner_stops_when_no_cluster_is_left():
     assert plan.first_step is None and plan.stop_reason == "no frontier cluster left"
 
 
+def test_a_diagonal_tree_edge_connects_the_robot_to_its_node_across_cell_faces():
+    """The wavefront steps across cell faces only: a tree edge at 45 degrees (its chord's
+    cells meet at corners) must still connect the robot's cell to the node's, even where no
+    cell centre is known free (an unknown map: the office run's frontier robot never moved)."""
+    from volexplore.frontier import WavefrontGrid, wavefront
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+    bounds = (np.array([0.0, 0.0, 0.0]), np.array([2.0, 2.0, 1.0]))
+    pred = MeasurementPredictor(tsdf, vx.PinholeCamera.from_fov(16, 12, 58.0, 45.0, min_range=0.3, max_range=4.0), sigma0=1.0,
+                                bounds=bounds)
+    grid = WavefrontGrid(pred, 0.2, 0.2, planar=False)
+    nodes = np.stack([pose_from_xyz_yaw(0.5, 0.5, 0.5, 0.0), pose_from_xyz_yaw(1.1, 1.1, 0.5, 0.0)])
+    free = grid.free(nodes, np.array([-1, 0]))
+    here = np.zeros(grid.shape, dtype=bool)
+    here[tuple(grid.cells(nodes[0, :3, 3])[0])] = True
+    dist = wavefront(free, here)
+    assert np.isfinite(dist[tuple(grid.cells(nodes[1, :3, 3])[0])])
+    assert free.sum() <= 12  # only the chord's cells and the steps between them
+
+
 # ---------------------------------------------------------------- exploration
 def small_room_run(kind: str, steps: int):
     """A generated 5 m x 5 m room with two round obstacles, the 2D scenes' settings."""
