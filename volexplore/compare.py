@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import VolexploreError
+from .planners import PLANNERS
 from .sweep import PROGRESS_FILE, RUNS_FILE, read_table
 
 COVERAGE_TARGET = 0.9
@@ -56,12 +57,20 @@ def reached_by(progress: list[dict], axis: str, grid: np.ndarray) -> np.ndarray:
     return np.where(index >= 0, cov[np.clip(index, 0, None)], np.nan)
 
 
+def planner_rank(planner: str) -> int:
+    """The planner's place in :data:`volexplore.planners.PLANNERS` (unknown kinds after), which
+    fixes its row order and its colour in every figure."""
+    order = list(PLANNERS)
+    return order.index(planner) if planner in order else len(order)
+
+
 def group(runs: list[dict]) -> dict[str, dict[str, list[dict]]]:
-    """Runs by scene, then planner, in the order they first appear."""
+    """Runs by scene (in the order they first appear), then planner (in registry order)."""
     out: dict[str, dict[str, list[dict]]] = {}
-    for run in runs:
+    for run in sorted(runs, key=lambda r: planner_rank(r["planner"])):
         out.setdefault(run["scene"], {}).setdefault(run["planner"], []).append(run)
-    return out
+    scenes = list(dict.fromkeys(r["scene"] for r in runs))
+    return {scene: out[scene] for scene in scenes}
 
 
 def _slug(name: str) -> str:
@@ -85,7 +94,8 @@ def plot_scene(scene: str, by_planner: dict[str, list[dict]], progress: dict[str
             curves = np.array([reached_by(progress[r["run_id"]], axis, grid) for r in runs if progress.get(r["run_id"])])
             if not len(curves):
                 continue
-            line, = ax.plot(grid, 100 * np.nanmean(curves, axis=0), label=f"{planner} ({len(curves)} runs)")
+            line, = ax.plot(grid, 100 * np.nanmean(curves, axis=0), color=f"C{planner_rank(planner)}",
+                            label=f"{planner} ({len(curves)} runs)")
             ax.fill_between(grid, 100 * np.nanmin(curves, axis=0), 100 * np.nanmax(curves, axis=0),
                             color=line.get_color(), alpha=0.2, linewidth=0)
         ax.axhline(100 * COVERAGE_TARGET, color="0.6", linestyle=":", linewidth=1)
@@ -137,7 +147,9 @@ def write_comparison(folder: Path, figdir: Path) -> dict[str, Path]:
     except OSError as exc:
         raise VolexploreError(f"cannot create the figure folder {figdir}: {exc.strerror or exc}") from exc
     ok = [r for r in runs if r["status"] == "ok"]
-    totals = {(r["scene"], r["planner"]): 0 for r in runs}
+    scenes = list(dict.fromkeys(r["scene"] for r in runs))
+    totals = {(r["scene"], r["planner"]): 0
+              for r in sorted(runs, key=lambda r: (scenes.index(r["scene"]), planner_rank(r["planner"])))}
     for r in runs:
         totals[r["scene"], r["planner"]] += 1
     files: dict[str, Path] = {}
