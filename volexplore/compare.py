@@ -64,13 +64,18 @@ def planner_rank(planner: str) -> int:
     return order.index(planner) if planner in order else len(order)
 
 
-def group(runs: list[dict]) -> dict[str, dict[str, list[dict]]]:
+def ordered(runs: list[dict]) -> list[dict]:
     """Runs by scene (in the order they first appear), then planner (in registry order)."""
-    out: dict[str, dict[str, list[dict]]] = {}
-    for run in sorted(runs, key=lambda r: planner_rank(r["planner"])):
-        out.setdefault(run["scene"], {}).setdefault(run["planner"], []).append(run)
     scenes = list(dict.fromkeys(r["scene"] for r in runs))
-    return {scene: out[scene] for scene in scenes}
+    return sorted(runs, key=lambda r: (scenes.index(r["scene"]), planner_rank(r["planner"])))
+
+
+def group(runs: list[dict]) -> dict[str, dict[str, list[dict]]]:
+    """Runs by scene, then planner, in :func:`ordered`'s order."""
+    out: dict[str, dict[str, list[dict]]] = {}
+    for run in ordered(runs):
+        out.setdefault(run["scene"], {}).setdefault(run["planner"], []).append(run)
+    return out
 
 
 def _slug(name: str) -> str:
@@ -147,14 +152,13 @@ def write_comparison(folder: Path, figdir: Path) -> dict[str, Path]:
     except OSError as exc:
         raise VolexploreError(f"cannot create the figure folder {figdir}: {exc.strerror or exc}") from exc
     ok = [r for r in runs if r["status"] == "ok"]
-    scenes = list(dict.fromkeys(r["scene"] for r in runs))
-    totals = {(r["scene"], r["planner"]): 0
-              for r in sorted(runs, key=lambda r: (scenes.index(r["scene"]), planner_rank(r["planner"])))}
+    totals = {(r["scene"], r["planner"]): 0 for r in ordered(runs)}
     for r in runs:
         totals[r["scene"], r["planner"]] += 1
+    done = group(ok)
     files: dict[str, Path] = {}
     # Figures: one per scene.
-    for scene, by_planner in group(ok).items():
+    for scene, by_planner in done.items():
         path = figdir / f"coverage_{_slug(scene)}.png"
         plot_scene(scene, by_planner, progress, path)
         files[f"coverage_{scene}"] = path
@@ -165,7 +169,6 @@ def write_comparison(folder: Path, figdir: Path) -> dict[str, Path]:
              f"| scene | planner | runs ok | time to {COVERAGE_TARGET * 100:.0f} % coverage (s) | final coverage (%) "
              "| path length (m) | median plan time (ms) | min clearance (m) | completeness (%) |",
              "|---|---|---|---|---|---|---|---|---|"]
-    done = group(ok)
     for scene, planner in totals:
         finished = done.get(scene, {}).get(planner, [])
         if finished:

@@ -51,8 +51,7 @@ import pyarrow.parquet as pq
 
 from . import __version__
 from .config import config_from_dict
-from .errors import ConfigError, SceneError, VolexploreError
-from .planners import PLANNERS
+from .errors import SceneError, VolexploreError
 from .runner import check_writable, run_exploration, scene_config, write_json
 from .scene import BUILTIN_SCENES, MAP_EXTENSIONS, MESH_EXTENSIONS, Scene
 
@@ -159,12 +158,6 @@ def check_scene(source: str) -> None:
                      f"existing mesh ({', '.join(MESH_EXTENSIONS)}) or ROS map (.yaml) file")
 
 
-def check_planner(name: str) -> None:
-    """A planner registered in :data:`volexplore.planner.PLANNERS`."""
-    if name not in PLANNERS:
-        raise ConfigError(f"unknown planner {name!r} (registered: {', '.join(sorted(PLANNERS))})")
-
-
 def code_version() -> str:
     """The package version, with the git description of its checkout when there is one
     (``0.1.0+g<describe>``); never fails for want of git."""
@@ -195,11 +188,10 @@ def plan_sweep(scenes: list[str], planners: list[str], seeds: list[int], *, step
     """Every combination's task, its configuration resolved (the scene's own explore.toml,
     then ``config_file``, then seed, planner kind and step budget) and validated as a file's
     values are; any bad input fails here, before any run starts."""
-    # Inputs: scenes, planners and seeds named and known.
+    # Inputs: scenes and seeds named and known (a planner kind is checked by the configuration
+    # it goes into, below, as a file's would be).
     for scene in scenes:
         check_scene(scene)
-    for planner in planners:
-        check_planner(planner)
     if not seeds:
         raise VolexploreError("seeds: none given")
     # One resolved configuration per combination.
