@@ -5,7 +5,9 @@ the branch matched 484fcb5 the same way before merging it): a short 2D run of th
 circles scene and a short 3D run of two generated rooms.  The 3D run's map statistics were
 pinned again (its trajectory unchanged) when the incidence factors' kernel stopped depending
 on the order in which numba compiled the kernels (``kernels.integration._incidence_row``):
-before, they differed by up to 0.7 % between processes."""
+before, they differed by up to 0.7 % between processes; and again (trajectory unchanged, 0.6 %
+fewer TSDF cells) when the widened band of the normal-corrected map stopped at the end of the
+surface it belongs to (``kernels.integration.foot_seen_free``)."""
 
 import hashlib
 
@@ -62,6 +64,6 @@ def test_a_short_3d_run_is_the_one_before_the_redesign():
     out = run_exploration(vx.Scene.from_mesh(two_rooms(), "rooms"), config, scene_label="rooms", progress=False)
     assert fingerprint(out) == {
         "steps": 40, "look_around_steps": 32, "trajectory_sha256": "0677a60d8dc944f6",
-        "entropy": -602306.4195108943, "tsdf_cells": 141695, "seen_cells": 916442,
-        "coverage": 0.7960805766507916, "path_length_m": 2.8, "min_clearance_m": 0.3904670774936676}
+        "entropy": -599669.7715290266, "tsdf_cells": 140909, "seen_cells": 915724,
+        "coverage": 0.7956300682198482, "path_length_m": 2.8, "min_clearance_m": 0.3904670774936676}
     assert out["bounds_from"] == "scene"

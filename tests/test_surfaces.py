@@ -43,12 +43,16 @@ def test_incidence_factor_is_the_normal_dot_the_homogeneous_ray(normal):
     scene, n = plane_scene(normal, -2.0)  # the camera at the origin looks along +z
     depth = scene.render_depth(cam, np.eye(4))
     kind, params = sensor_params(cam)
-    c = K.incidence_factors(kind, params, depth, VOXEL, 0.0, 0.0)
+    c, normals = K.incidence_factors(kind, params, depth, VOXEL, 0.0, 0.0)
     rays = cam.ray_directions().reshape(cam.height, cam.width, 3)
     expected = np.abs(rays @ n)
     ok = np.isfinite(depth)
     assert ok.mean() > 0.5
     np.testing.assert_allclose(c[ok], expected[ok], rtol=2e-3)
+    # The unit normals: the plane's own, turned to face the camera.
+    np.testing.assert_allclose(np.abs(normals[ok] @ n), 1.0, atol=2e-3)
+    points = rays * depth[..., None]
+    assert np.all(np.einsum("ij,ij->i", normals[ok], points[ok]) < 0.0)
     if abs(n[2]) == 1.0:
         np.testing.assert_allclose(c, 1.0, rtol=1e-6)
 
@@ -60,12 +64,12 @@ def test_incidence_factor_of_the_row_sensor_and_its_floor():
     scene, n = plane_scene((math.cos(math.radians(60)), math.sin(math.radians(60)), 0.0), 3.0)
     depth = scene.render_depth(row, T)
     kind, params = sensor_params(row)
-    c = K.incidence_factors(kind, params, depth.reshape(1, -1), VOXEL, 0.0, 0.0)[0]
+    c = K.incidence_factors(kind, params, depth.reshape(1, -1), VOXEL, 0.0, 0.0)[0][0]
     n_cam = T[:3, :3].T @ n
     expected = np.abs(row.ray_directions() @ n_cam)
     ok = np.isfinite(depth)
     np.testing.assert_allclose(c[ok], expected[ok], rtol=2e-3)
-    floored = K.incidence_factors(kind, params, depth.reshape(1, -1), VOXEL, 0.7, 0.0)[0]
+    floored = K.incidence_factors(kind, params, depth.reshape(1, -1), VOXEL, 0.7, 0.0)[0][0]
     assert floored.min() >= 0.7 and np.any(c < 0.7)
 
 
@@ -101,7 +105,8 @@ def furnished_mapping(seed, monkeypatch=None, ones=False, views=16, normal_corre
     cam = vx.PinholeCamera.from_fov(320, 240, 58.0, 45.0, min_range=0.5, max_range=4.5)
     scene = vx.Scene.from_mesh(furnished_room(seed), "furnished")
     if ones:
-        monkeypatch.setattr(K, "incidence_factors", lambda kind, params, d, vs, floor, noise: np.ones(d.shape, np.float32))
+        monkeypatch.setattr(K, "incidence_factors", lambda kind, params, d, vs, floor, noise: (np.ones(d.shape, np.float32),
+                                                                              np.zeros(d.shape + (3,), np.float32)))
         no_extension(monkeypatch)
     poses = scripted_views(scene, views, seed=seed)
     tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3, normal_corrected=normal_corrected)
@@ -163,3 +168,47 @@ def test_floors_and_tables_off_the_voxel_planes_come_out_closed(seed, monkeypatc
     assert ours.accuracy_m <= 0.75 * native.accuracy_m
     holes = furnished_mapping(seed, monkeypatch, ones=True).quality.completeness_at
     assert holes[0.05] < at[0.05] - 0.015 and holes[0.01] < at[0.01] - 0.015
+
+
+def box_mesh(lo, hi):
+    import open3d as o3d
+    b = o3d.geometry.TriangleMesh.create_box(*np.subtract(hi, lo))
+    b.translate(lo)
+    return b
+
+
+def test_no_false_lid_past_the_end_of_a_grazing_table_top(monkeypatch):
+    """A table top (z = 0.735 m) seen at 15 degrees ends 38 cm before a partition.  The
+    widened negative band (``trunc_neg / c`` along the ray, about 0.4 m here) reaches past
+    the table's end into the gap, where no ray passes; without the foot check it closes a
+    false lid over the gap.  The check (``foot_seen_free``: the voxel's foot on the table's
+    plane is seen through by the ray there) keeps it off.  The mutation: no normals, so no
+    foot is ever seen free."""
+    from volexplore.evaluation import mesh_samples
+    floor = box_mesh((-1.0, -3.0, 0.14), (5.0, 3.0, 0.19))
+    table = box_mesh((0.8, -0.6, 0.70), (2.0, 0.6, 0.735))
+    partition = box_mesh((2.38, -1.5, 0.19), (2.43, 1.5, 1.8))
+    scene = vx.Scene.from_mesh(floor + table + partition, "table and partition")
+    cam = vx.PinholeCamera.from_fov(320, 240, 58.0, 45.0, min_range=0.3, max_range=6.0)
+    tilt = math.radians(15)
+    R = np.array([[0, -math.sin(tilt), math.cos(tilt)], [-1, 0, 0], [0, -math.cos(tilt), -math.sin(tilt)]])
+
+    def lid():
+        tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+        for yaw in np.radians([-20.0, 0.0, 20.0]):
+            for x0 in (-0.6, -0.3):
+                Rz = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])
+                T = np.eye(4)
+                T[:3, :3], T[:3, 3] = Rz @ R, (x0, 0.0, 1.2)
+                tsdf.integrate(scene.render_depth(cam, T), cam, T)
+        samples = mesh_samples(tsdf.extract_mesh(), 100_000)
+        in_gap = (samples[:, 0] > 2.05) & (samples[:, 0] < 2.33) & (np.abs(samples[:, 1]) < 0.5) & (samples[:, 2] > 0.5)
+        return np.mean(in_gap), np.mean(scene.distance(samples))
+
+    area, accuracy = lid()
+    assert area < 0.006 and accuracy < 0.0015
+    real = K.incidence_factors
+    monkeypatch.setattr(K, "incidence_factors",
+                        lambda *args: (real(*args)[0], np.zeros(real(*args)[1].shape, np.float32)))
+    area_without, accuracy_without = lid()
+    assert area_without > 3 * area and accuracy_without > 2 * accuracy

@@ -99,7 +99,7 @@ class MeasurementPredictor:
         poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 4, 4)
         view, t = self._view, self.tsdf
         layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
-        depth, kind, factors, blocks, num_blocks = P.predict_depths(
+        depth, kind, factors, normals, blocks, num_blocks = P.predict_depths(
             self.kind, self.params, self.rays, poses, view.key_origin, view.table, view.block_free,
             view.block_resolution, view.voxel_size, view.mean, view.precision, view.state, self.lo, self.hi,
             self.sensor.min_range, self.sensor.max_range, t.trunc_pos, t.trunc_neg, t.normal_corrected,
@@ -118,7 +118,7 @@ class MeasurementPredictor:
             if len(self._work[0]) < local[-1]:  # a workspace reused across calls (no page faults)
                 self._work = tuple(np.empty(int(local[-1] * 1.25), dtype=d) for d in (np.int64, np.float64, np.float64))
             counts, gain[a:b] = P.band_measurements(
-                self.kind, self.params, poses[a:b], depth[a:b], factors[a:b], img_h, img_w, blocks[a:b], num_blocks[a:b], local,
+                self.kind, self.params, poses[a:b], depth[a:b], factors[a:b], normals[a:b], img_h, img_w, blocks[a:b], num_blocks[a:b], local,
                 self.block_lo, self.block_n, view.key_origin, view.table, view.block_resolution, view.voxel_size,
                 view.mean, view.precision, view.state, self.lo, self.hi, t.trunc_pos, t.trunc_neg, t.taper_eps,
                 float(self.sensor.noise_coeff), t.depth_jump, self.sigma0 ** 2, layer_z, *self._work)

@@ -378,10 +378,10 @@ class GaussianTSDF:
         # The incidence of every ray on its surface (the negative band is measured perpendicular
         # to it), then per-tile depth bounds (+inf rays count as returns at the maximum range).
         if self.normal_corrected:
-            factors = K.incidence_factors(kind, params, depth2d, self.voxel_size, self.incidence_floor,
-                                          float(sensor.noise_coeff))
-        else:
-            factors = np.ones((1, 1), dtype=np.float32)  # eq. (7) as printed: not read
+            factors, normals = K.incidence_factors(kind, params, depth2d, self.voxel_size, self.incidence_floor,
+                                                   float(sensor.noise_coeff))
+        else:  # eq. (7) as printed: not read
+            factors, normals = np.ones((1, 1), dtype=np.float32), np.zeros((1, 1, 3), dtype=np.float32)
         tiles = K.depth_tiles(depth2d, factors, self.normal_corrected, float(sensor.max_range))
         z_max = float(tiles[1].max())
         if z_max == -math.inf:
@@ -403,7 +403,7 @@ class GaussianTSDF:
         mean, precision, state = self._buffers()
         layer_lo, layer_hi = self.layer_bounds
         K.integrate_blocks(
-            kind, params, rot, trans, depth2d, factors, self.normal_corrected, keys, block_mode, block_depth, buf * self.block_resolution ** 3,
+            kind, params, rot, trans, depth2d, factors, normals, self.normal_corrected, keys, block_mode, block_depth, buf * self.block_resolution ** 3,
             mean, precision, state, self.block_resolution, self.voxel_size,
             self.trunc_pos, self.trunc_neg, self.taper_eps, float(sensor.noise_coeff), self.depth_jump,
             layer_lo, layer_hi, float(sensor.max_range),

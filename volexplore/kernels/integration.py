@@ -137,6 +137,9 @@ def tapered(zeta2, hk, trunc_neg, taper_eps):
 #: Widest stencil (pixels each side) of the incidence estimate.
 INCIDENCE_STENCIL_MAX = 12
 
+#: Voxels of depth beyond a foot (plus a pixel and the noise) that show it in free space.
+FOOT_TOLERANCE = 2.0
+
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def incidence_factors(kind, params, depth2d, voxel_size, floor, noise_coeff):
@@ -155,23 +158,28 @@ def incidence_factors(kind, params, depth2d, voxel_size, floor, noise_coeff):
     agree and one-sided at a crease (the more oblique side); a side across a depth jump (more than the steepest surface ``floor`` allows,
     plus the noise of ``noise_coeff``, eq. 23) is shortened or left out.  Pixels without a
     valid return, or without a neighbour on the same surface on either side, get 1 (eq. 7
-    unchanged)."""
+    unchanged).
+
+    Returns ``(factors (H, W), normals (H, W, 3))``: the unit normals, sensor frame, facing
+    the sensor (zero where there is none), for the foot check of :func:`integrate_blocks`."""
     h, w = depth2d.shape
     out = np.ones((h, w), dtype=np.float32)
+    normals = np.zeros((h, w, 3), dtype=np.float32)
     f = params[0] if kind == PINHOLE else 1.0 / params[1]  # pixels per unit of the image plane
     for r in prange(h):
-        _incidence_row(kind, params, depth2d, r, f, voxel_size, floor, noise_coeff, out)
-    return out
+        _incidence_row(kind, params, depth2d, r, f, voxel_size, floor, noise_coeff, out, normals)
+    return out, normals
 
 
 @njit(cache=True, error_model="numpy")
-def _incidence_row(kind, params, depth2d, r, f, voxel_size, floor, noise_coeff, out):
+def _incidence_row(kind, params, depth2d, r, f, voxel_size, floor, noise_coeff, out, normals):
     """Row ``r`` of :func:`incidence_factors` (a plain function, as :func:`_integrate_block`:
     inlined into the ``prange`` loop, numba's parfor transformation compiled the stencil
     differently depending on which kernels had been compiled before, and the factors, hence
     the maps, differed between processes)."""
     for c in range(depth2d.shape[1]):
-        out[r, c] = incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff)
+        out[r, c], normals[r, c, 0], normals[r, c, 1], normals[r, c, 2] = surface_normal(
+            kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -233,10 +241,13 @@ def _tangent(kind, params, depth2d, r, c, dr, dc, k, x0, y0, z0, slope, noise):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff):
+def surface_normal(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff):
+    """``(c, nx, ny, nz)`` of pixel (r, c): its incidence factor (:func:`incidence_factors`)
+    and the unit normal of the surface it hit, sensor frame, facing the sensor; ``(1, 0, 0, 0)``
+    where the depth image gives no estimate."""
     x0, y0, z0, ok = _back_project(kind, params, depth2d, r, c)
     if not ok:
-        return 1.0
+        return 1.0, 0.0, 0.0, 0.0
     k = int(4.0 * voxel_size * f / z0 + 0.5)
     k = min(max(k, 1), INCIDENCE_STENCIL_MAX)
     # A surface with incidence factor c changes z-depth by at most z / (c f) per pixel;
@@ -245,11 +256,11 @@ def incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff
     noise = 4.25 * noise_std(z0, noise_coeff, params[6] if kind == PINHOLE else params[3])
     ux, uy, uz, ok_u = _tangent(kind, params, depth2d, r, c, 0, 1, k, x0, y0, z0, slope, noise)
     if not ok_u:
-        return 1.0
+        return 1.0, 0.0, 0.0, 0.0
     if kind == PINHOLE:
         vx, vy, vz, ok_v = _tangent(kind, params, depth2d, r, c, 1, 0, k, x0, y0, z0, slope, noise)
         if not ok_v:
-            return 1.0
+            return 1.0, 0.0, 0.0, 0.0
         nx = uy * vz - uz * vy
         ny = uz * vx - ux * vz
         nz = ux * vy - uy * vx
@@ -257,8 +268,34 @@ def incidence_one(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff
         nx, ny, nz = -uz, 0.0, ux
     nn = math.sqrt(nx * nx + ny * ny + nz * nz)
     if nn <= 0.0:
-        return 1.0
-    return max(floor, abs(nx * x0 + ny * y0 + nz * z0) / (nn * z0))  # |n . rho| / |n|, rho = P / z
+        return 1.0, 0.0, 0.0, 0.0
+    dot = nx * x0 + ny * y0 + nz * z0
+    s = -1.0 / nn if dot > 0.0 else 1.0 / nn  # unit, facing the sensor (n . P < 0)
+    return max(floor, abs(dot) / (nn * z0)), nx * s, ny * s, nz * s  # c = |n . rho| / |n|, rho = P / z
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def foot_seen_free(kind, params, depth2d, normals, u, v, xc, yc, zc, dk, c, voxel_size, noise_coeff):
+    """Whether the depth image shows the foot of a voxel on its surface in free space.
+
+    The voxel at camera-frame ``(xc, yc, zc)`` lies ``dk`` (normal-corrected) behind the surface
+    that the ray through image coordinates ``(u, v)`` hit; its foot on that surface's plane is
+    ``P - dk n`` (``n`` the pixel's unit normal, facing the sensor).  Past the end of an
+    obliquely seen face (a table's edge) the foot hangs in the air beyond it, and the ray
+    through the foot returns from farther away: more than two voxels (:data:`FOOT_TOLERANCE`) plus one pixel's depth change
+    at incidence ``c`` and three noise deviations, or nothing within range.  A foot outside the
+    image, occluded or without a return cannot be checked and is not reported free."""
+    r = int(v + 0.5) if kind == PINHOLE else 0
+    col = int(u + 0.5)
+    nx, ny, nz = normals[r, col, 0], normals[r, col, 1], normals[r, col, 2]
+    fx, fy, fz = xc - dk * nx, yc - dk * ny, zc - dk * nz
+    uf, vf, ok = project(kind, params, fx, fy, fz, 0.5 * voxel_size)
+    if not ok:
+        return False
+    d = depth2d[int(vf + 0.5) if kind == PINHOLE else 0, int(uf + 0.5)]
+    f = params[0] if kind == PINHOLE else 1.0 / params[1]
+    quadratic = params[6] if kind == PINHOLE else params[3]
+    return d - fz > FOOT_TOLERANCE * voxel_size + fz / (c * f) + 3.0 * noise_std(fz, noise_coeff, quadratic)  # NaN: False
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -473,7 +510,7 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, tfacto
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def integrate_blocks(kind, params, rot, trans, depth2d, factors, corrected, keys, block_mode, block_depth, flat_base,
+def integrate_blocks(kind, params, rot, trans, depth2d, factors, normals, corrected, keys, block_mode, block_depth, flat_base,
                      mean, precision, state, block_res, voxel_size,
                      trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
                      layer_lo, layer_hi, free_range):
@@ -492,18 +529,20 @@ def integrate_blocks(kind, params, rot, trans, depth2d, factors, corrected, keys
     floors seen at grazing angles without an updated voxel below their zero crossing.
     ``zeta^2`` is kept unscaled (the variance of ``h``, at least that of ``d``).  The part of
     the band beyond ``trunc_neg`` along the ray (``h <= -trunc_neg < d``) does not take voxels
-    that a ray has already passed (seen free): behind the end of an obliquely seen face (a
-    door frame, a wall's corner) the widened band would reach into free space.
+    that a ray has already passed (seen free), nor voxels whose foot on the surface lies
+    where the depth image sees free space (:func:`foot_seen_free`, ``normals``
+    from :func:`incidence_factors`): behind the end of an obliquely seen face (a door frame,
+    a table's edge) the widened band would reach into free space and close a false lid.
     """
     for b in prange(keys.shape[0]):
-        _integrate_block(b, kind, params, rot, trans, depth2d, factors, corrected, keys, block_mode, block_depth, flat_base, mean,
+        _integrate_block(b, kind, params, rot, trans, depth2d, factors, normals, corrected, keys, block_mode, block_depth, flat_base, mean,
                          precision,
                          state, block_res, voxel_size, trunc_pos, trunc_neg, taper_eps, noise_coeff,
                          depth_jump, layer_lo, layer_hi, free_range)
 
 
 @njit(cache=True, error_model="numpy")
-def _integrate_block(b, kind, params, rot, trans, depth2d, factors, corrected, keys, block_mode, block_depth, flat_base, mean,
+def _integrate_block(b, kind, params, rot, trans, depth2d, factors, normals, corrected, keys, block_mode, block_depth, flat_base, mean,
                      precision,
                      state, block_res, voxel_size, trunc_pos, trunc_neg, taper_eps, noise_coeff,
                      depth_jump, layer_lo, layer_hi, free_range):
@@ -559,9 +598,13 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, factors, corrected, k
                         state[idx] = SEEN_FREE
                     continue
                 # normal-corrected: perpendicular to the surface
-                dk = hk * incidence_at(kind, factors, u, v) if corrected else hk
-                if dk <= -trunc_neg or (hk <= -trunc_neg and state[idx] == SEEN_FREE):
-                    continue  # behind the band; or in its widened part, where a ray already passed
+                ck = incidence_at(kind, factors, u, v) if corrected else 1.0
+                dk = hk * ck
+                if dk <= -trunc_neg:
+                    continue  # behind the band: occluded
+                if hk <= -trunc_neg and (state[idx] == SEEN_FREE or foot_seen_free(
+                        kind, params, depth2d, normals, u, v, xc, yc, zc, dk, ck, voxel_size, noise_coeff)):
+                    continue  # the band's widened part: not where a ray passed, nor past the surface's end
                 meas_prec = 1.0 / tapered(zeta2, dk, trunc_neg, taper_eps)
                 if state[idx] != TSDF:
                     # First observation initialises the voxel with the measurement.

@@ -13,7 +13,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .integration import MEASURED, PINHOLE, associate, box_footprint, incidence_at, incidence_one, project, tapered
+from .integration import (MEASURED, PINHOLE, associate, box_footprint, foot_seen_free, incidence_at, project,
+                          surface_normal, tapered)
 from .voxels import SEEN_FREE, TSDF, UNKNOWN, block_shift, in_bounds, lookup, voxel_key
 
 NO_RETURN = 0
@@ -171,25 +172,28 @@ def predict_depths(kind, params, rays, poses, key_origin, table, block_free, res
     Where the map is not ``corrected`` (eq. (7) as printed) every factor is 1.
 
     Returns ``depth (P, R)`` (NaN = no return), ``ret_kind (P, R)``, ``factors (P, R)``,
-    ``blocks (P, max_blocks)`` and ``num_blocks (P,)``."""
+    ``normals (P, R, 3)`` (the surface's unit normals, zero where there are none, for the
+    integration's foot check), ``blocks (P, max_blocks)`` and ``num_blocks (P,)``."""
     n_views = poses.shape[0]
     n_rays = rays.shape[0]
     depth = np.full((n_views, n_rays), np.nan)
     ret_kind = np.zeros((n_views, n_rays), dtype=np.uint8)
     factors = np.ones((n_views, n_rays), dtype=np.float32)
+    normals = np.zeros((n_views, n_rays, 3), dtype=np.float32)
     blocks = np.empty((n_views, max_blocks), dtype=np.int64)
     num_blocks = np.zeros(n_views, dtype=np.int64)
     for v in prange(n_views):
         num_blocks[v] = _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res, vs, mean,
                                     precision, state, lo, hi, min_range, max_range, trunc_pos, trunc_neg,
-                                    corrected, incidence_floor, layer_z, block_lo, block_n, depth, ret_kind, factors, blocks)
-    return depth, ret_kind, factors, blocks, num_blocks
+                                    corrected, incidence_floor, layer_z, block_lo, block_n, depth, ret_kind, factors, normals,
+                                    blocks)
+    return depth, ret_kind, factors, normals, blocks, num_blocks
 
 
 @njit(cache=True, error_model="numpy")
 def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state, lo,
                 hi, min_range, max_range, trunc_pos, trunc_neg, corrected, incidence_floor, layer_z, block_lo, block_n,
-                depth, ret_kind, factors, blocks):
+                depth, ret_kind, factors, normals, blocks):
     """View ``v`` of :func:`predict_depths`; returns its number of blocks."""
     n_rays = rays.shape[0]
     R = poses[v, :3, :3]
@@ -215,8 +219,9 @@ def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res
     img = depth[v].reshape(img_h, img_w)
     for j in range(n_rays):
         if corrected:  # else the map keeps eq. (7) as printed (factor 1)
-            factors[v, j] = incidence_one(kind, params, img, j // img_w, j % img_w, params[0] if kind == PINHOLE
-                                          else 1.0 / params[1], vs, incidence_floor, 0.0)  # noise-free
+            factors[v, j], normals[v, j, 0], normals[v, j, 1], normals[v, j, 2] = surface_normal(
+                kind, params, img, j // img_w, j % img_w, params[0] if kind == PINHOLE else 1.0 / params[1], vs,
+                incidence_floor, 0.0)  # noise-free
     for j in range(n_rays):
         d = depth[v, j]
         if d != d:
@@ -252,7 +257,7 @@ def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def band_measurements(kind, params, poses, depth, factors, img_h, img_w, blocks, num_blocks, out_offsets, block_lo,
+def band_measurements(kind, params, poses, depth, factors, normals, img_h, img_w, blocks, num_blocks, out_offsets, block_lo,
                       block_n,
                       key_origin, table, res, vs, mean, precision, state, lo, hi, trunc_pos, trunc_neg, taper_eps,
                       noise_coeff, depth_jump, prior_var_unknown, layer_z, keys_out, prior_out, meas_out):
@@ -270,7 +275,7 @@ def band_measurements(kind, params, poses, depth, factors, img_h, img_w, blocks,
     count = np.zeros(n_views, dtype=np.int64)
     gain = np.zeros(n_views, dtype=np.float64)
     for v in prange(n_views):
-        count[v], gain[v] = _band_one(v, kind, params, poses, depth, factors, img_h, img_w, blocks, num_blocks, out_offsets,
+        count[v], gain[v] = _band_one(v, kind, params, poses, depth, factors, normals, img_h, img_w, blocks, num_blocks, out_offsets,
                                       block_lo, block_n, key_origin, table, res, vs, mean, precision, state, lo, hi,
                                       trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump, prior_var_unknown,
                                       layer_z, keys_out, prior_out, meas_out)
@@ -278,7 +283,7 @@ def band_measurements(kind, params, poses, depth, factors, img_h, img_w, blocks,
 
 
 @njit(cache=True, error_model="numpy")
-def _band_one(v, kind, params, poses, depth, factors, img_h, img_w, blocks, num_blocks, out_offsets, block_lo, block_n,
+def _band_one(v, kind, params, poses, depth, factors, normals, img_h, img_w, blocks, num_blocks, out_offsets, block_lo, block_n,
               key_origin, table, res, vs, mean, precision, state, lo, hi, trunc_pos, trunc_neg, taper_eps,
               noise_coeff, depth_jump, prior_var_unknown, layer_z, keys_out, prior_out, meas_out):
     """View ``v`` of :func:`band_measurements`."""
@@ -290,6 +295,7 @@ def _band_one(v, kind, params, poses, depth, factors, img_h, img_w, blocks, num_
         trans[i] = -(rot[i, 0] * ox + rot[i, 1] * oy + rot[i, 2] * oz)
     img = depth[v].reshape(img_h, img_w)
     factor_img = factors[v].reshape(img_h, img_w)
+    normal_img = normals[v].reshape(img_h, img_w, 3)
     half_voxel = 0.5 * vs if layer_z != layer_z else np.inf  # the slice's voxels are in the row's plane
     n = out_offsets[v]
     for bi in range(num_blocks[v]):
@@ -310,7 +316,8 @@ def _band_one(v, kind, params, poses, depth, factors, img_h, img_w, blocks, num_
         if layer_z == layer_z:  # the 2D slice: the block's voxels of the map's one layer
             lz = int(round(layer_z / vs)) - bz * res
             z_first, z_last = max(z_first, lz), min(z_last, lz + 1)
-        n = _band_block(kind, params, R, ox, oy, oz, rot, trans, img, factor_img, half_voxel, bx, by, bz, slot, res, vs, x_first, x_last,
+        n = _band_block(kind, params, R, ox, oy, oz, rot, trans, img, factor_img, normal_img, half_voxel, bx, by, bz, slot, res,
+                        vs, x_first, x_last,
                         y_first, y_last, z_first, z_last, precision, state, trunc_pos, trunc_neg, taper_eps,
                         noise_coeff, depth_jump, prior_var_unknown, keys_out, prior_out, meas_out, n)
     # The view's own information, eq. (21) for one step, summed over its measurements.
@@ -332,7 +339,7 @@ def pack(starts, counts, keys, prior, meas, dest, out_keys, out_prior, out_meas)
 
 
 @njit(cache=True, error_model="numpy")
-def _band_block(kind, params, R, ox, oy, oz, rot, trans, img, factor_img, half_voxel, bx, by, bz, slot, res, vs, x0, x1, y0, y1, z0, z1,
+def _band_block(kind, params, R, ox, oy, oz, rot, trans, img, factor_img, normal_img, half_voxel, bx, by, bz, slot, res, vs, x0, x1, y0, y1, z0, z1,
                precision, state, trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump, prior_var_unknown,
                keys_out, prior_out, meas_out, n):
     """The voxels ``[x0, x1) x [y0, y1) x [z0, z1)`` (local indices) of block ``(bx, by, bz)``
@@ -384,8 +391,12 @@ def _band_block(kind, params, R, ox, oy, oz, rot, trans, img, factor_img, half_v
                 if status != MEASURED:
                     continue
                 hk = zhat - zc
-                dk = hk * incidence_at(kind, factor_img, u, vv)  # the integration's rule
+                ck = incidence_at(kind, factor_img, u, vv)
+                dk = hk * ck  # the integration's rules
                 if hk > trunc_pos or dk <= -trunc_neg:
+                    continue
+                if hk <= -trunc_neg and foot_seen_free(kind, params, img, normal_img, u, vv, xc, yc, zc, dk, ck, vs,
+                                                       noise_coeff):
                     continue
                 keys_out[n] = voxel_key(ix, iy, iz)
                 prior_out[n] = prior_var_unknown if st == UNKNOWN else 1.0 / np.float64(precision[idx])
