@@ -179,8 +179,8 @@ def test_each_planner_explores_a_small_room(kind, steps):
     # scenes turn it off for them too).
     assert explorer.agent.planner.frontier_fallback == (kind == "mi_greedy")
     assert explorer.agent.navigator is None
-    if kind == "frontier":
-        assert result.stop_reason == "no frontier cluster left"
+    if kind == "frontier":  # it ends by its own rule
+        assert result.stop_reason in ("no frontier cluster left", "no reachable frontier cluster left")
     if kind == "mi_greedy":
         assert isinstance(explorer.agent.planner, TreePlanner)
         assert all(s.horizon == 1 for s in result.steps[1:] if s.planned)
@@ -216,3 +216,22 @@ def test_each_planner_explores_a_small_room_in_3d(kind):
     assert result.steps[-1].coverage >= 0.9, (kind, result.steps[-1].coverage, result.stop_reason)
     assert result.steps[-1].path_length_m > 0.5  # it left the start after the look-around
     assert min(s.clearance_m for s in result.steps) >= 0.2 - 1e-6
+
+
+def test_frontier_explores_the_hallway_past_its_shadow_edges(monkeypatch):
+    """The hallway's corridor mouths leave long frontier clusters along the shadow edges of
+    their corners, whose near end the robot reaches first.  A visit tries the part of a
+    cluster around the robot only, so the robot drives on along the edge until it sees round
+    the corner.  The mutation, a visit counted as a try at the whole cluster, gave up on the
+    corridors at 58.9 % (the benchmark's figure before the change)."""
+    from volexplore.runner import run_exploration, scene_config
+
+    def run():
+        d = scene_config("hallway", None).to_dict()
+        d["planner"]["kind"] = "frontier"
+        return run_exploration(Scene.load("hallway"), config_from_dict(d), scene_label="hallway", progress=False)
+
+    out = run()
+    assert out["coverage"] >= 0.95, out["stop_reason"]
+    monkeypatch.setattr(FrontierPlanner, "_around", lambda self, cell: np.ones(self.grid.shape, dtype=bool))
+    assert run()["coverage"] < 0.7

@@ -73,18 +73,21 @@ class WavefrontGrid:
         free = self.predictor.known_free(centres, self.clearance, body=node_poses[0, :3, 3]).reshape(shape)
         free[tuple(self.cells(node_poses[:, :3, 3]).T)] = True
         if parent is not None and len(parent) > 1:
-            a, b = node_poses[parent[1:], :3, 3], node_poses[1:, :3, 3]
-            k = int(math.ceil(np.linalg.norm(b - a, axis=1).max() / (0.5 * self.cell))) + 1
-            t = np.linspace(0.0, 1.0, k)[None, :, None]
-            chord = self.cells((a[:, None] + t * (b - a)[:, None]).reshape(-1, 3)).reshape(len(a), k, 3)
-            # Face-connected: between two samples a cell apart diagonally, the cells that change
-            # one axis at a time (the wavefront steps across faces only).
-            p, q = chord[:, :-1], chord[:, 1:]
-            steps = [np.concatenate([q[..., :1], p[..., 1:]], axis=-1),
-                     np.concatenate([q[..., :2], p[..., 2:]], axis=-1)]
-            for cells in [chord] + steps:
-                free[tuple(cells.reshape(-1, 3).T)] = True
+            self.mark_chords(free, node_poses[parent[1:], :3, 3], node_poses[1:, :3, 3])
         return free
+
+    def mark_chords(self, mask: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
+        """Set in ``mask`` the cells on the chords from points ``a`` (N, 3) to ``b`` (N, 3),
+        face-connected (the wavefront steps across faces only)."""
+        k = int(math.ceil(np.linalg.norm(b - a, axis=1).max() / (0.5 * self.cell))) + 1
+        t = np.linspace(0.0, 1.0, k)[None, :, None]
+        chord = self.cells((a[:, None] + t * (b - a)[:, None]).reshape(-1, 3)).reshape(len(a), k, 3)
+        # Between two samples a cell apart diagonally, the cells that change one axis at a time.
+        p, q = chord[:, :-1], chord[:, 1:]
+        steps = [np.concatenate([q[..., :1], p[..., 1:]], axis=-1),
+                 np.concatenate([q[..., :2], p[..., 2:]], axis=-1)]
+        for cells in [chord] + steps:
+            mask[tuple(cells.reshape(-1, 3).T)] = True
 
     def near(self, mask: np.ndarray, reach: float) -> np.ndarray:
         """Cells within ``reach`` metres (per axis) of a cell of ``mask``."""
@@ -182,12 +185,14 @@ class FrontierPlanner:
     primitives: the first primitive towards the node of a ``horizon``-deep primitive tree
     nearest the goal along the wavefront (as :class:`FrontierNavigator` does).  On arrival
     (the robot's cell is a goal cell) it turns a full circle in place (Yamauchi's sensor
-    sweep).  That visit is one try at the cluster; so is a drive that gets no closer for
-    ``progress_steps`` replans, and a goal no tree node gets closer to.  A cluster that has
-    had ``max_tries`` tries (tries are counted per wavefront cell of its voxels) and is
-    still there is dropped; one look-around counts for every cluster the robot has arrived
-    at (it does not turn again where it has just turned).  With no candidate left the plan has no first step and says
-    why.
+    sweep), unless it has already turned within ``reach`` of here (it saw what it could).
+    A visit is one try at the part of the cluster within ``reach`` of the robot (a long
+    cluster, a shadow edge whose near end the robot stands at, keeps its far part); a drive
+    that gets no closer for ``progress_steps`` replans, and a goal no tree node gets closer
+    to, are a try at the whole cluster.  Tries are counted per wavefront cell of a cluster's
+    voxels; voxels whose cells have had ``max_tries`` tries are given up on, and a cluster
+    with fewer than ``min_cluster`` voxels left is no candidate.  With no candidate left the
+    plan has no first step and says why.
 
     ``Plan.best_value`` is the chosen cluster's size (frontier voxels).
     """
@@ -208,7 +213,7 @@ class FrontierPlanner:
         self._closest = math.inf  # the nearest the drive to the target has come (cells)
         self._no_progress = 0
         self._target_size = 0.0  # its frontier voxels when the robot arrived
-        self._looked: np.ndarray | None = None  # the cell of the last look-around
+        self._looked = np.zeros(self.grid.shape, dtype=bool)  # the cells of past look-arounds
 
     def plan(self, T_world_body: np.ndarray) -> Plan:
         """The next step from ``T_world_body`` (world from body) towards the nearest
@@ -221,27 +226,27 @@ class FrontierPlanner:
         if self._turns:
             step = self._turns.pop(0)
             if not self._turns:
-                self._tried(self._target)
-                self._looked = self.grid.cells(root[:3, 3])[0]
+                cell = self.grid.cells(root[:3, 3])[0]
+                self._looked[tuple(cell)] = True
+                self._tried(self._target & self._around(cell))
             return self._plan(root[None], np.array([-1]), np.array([-1]), 0, step, self._target_size, t_start)
-        # Clusters: connected frontier voxels, large enough, not dropped.
+        # Clusters: connected frontier voxels, large enough, not given up on.
         tsdf = self.predictor.tsdf
         frontiers = tsdf.frontiers(self.predictor.lo, self.predictor.hi)
         labels = cluster_frontiers(frontiers, tsdf.voxel_size)
         cells = self.grid.cells(frontiers)
-        candidates = []
-        for k in range(int(labels.max()) + 1 if len(labels) else 0):
-            mine = cells[labels == k]
-            if len(mine) >= c.min_cluster and self.tries[tuple(mine.T)].max() < c.max_tries:
-                candidates.append(mine)
+        candidates = self._candidates(cells, labels)
         if not candidates:
             return self._stop(root, "no frontier cluster left", t_start)
-        # The nearest reachable cluster by path length over known free space.
+        # The wavefront over known free space from the robot, and the tree it drives by.
         node_poses, parent, prim = self.tree.grow(root, c.horizon, self.max_nodes)
         free = self.grid.free(node_poses, parent)
         here = np.zeros(self.grid.shape, dtype=bool)
         here[tuple(self.grid.cells(root[:3, 3])[0])] = True
         from_robot = wavefront(free, here)
+        cell = self.grid.cells(root[:3, 3])[0]
+        # The nearest reachable cluster by path length; after a try at one that fails here
+        # (looked at from nearby already, or unreached), the next.
         ranked = []
         for mine in candidates:
             mask = np.zeros(self.grid.shape, dtype=bool)
@@ -254,16 +259,13 @@ class FrontierPlanner:
         for d, size, mask, goal in ranked:
             if goal[here].any():
                 # Arrived: look around (Yamauchi's sensor sweep), or count the visit at once
-                # where the robot has just looked around from this cell (it saw what it could).
+                # where the robot has already looked around nearby (it saw what it could).
                 self._target, self._closest, self._no_progress = mask, math.inf, 0
-                if self._looked is not None and here[tuple(self._looked)]:
-                    self._tried(mask)
+                if not c.look_around or (self._looked & self._around(cell)).any():
+                    self._tried(mask & self._around(cell))
                     continue
                 self._target_size = float(size)
-                self._turns = full_turn(self.primitives) if c.look_around else []
-                if not self._turns:
-                    self._tried(mask)
-                    continue
+                self._turns = full_turn(self.primitives)
                 return self._plan(root[None], np.array([-1]), np.array([-1]), 0, self._turns.pop(0),
                                   float(size), t_start)
             # Drive: the first primitive towards the tree node nearest the goal.
@@ -282,8 +284,25 @@ class FrontierPlanner:
             return self._plan(node_poses, parent, prim, best, self.primitives[prim[path[0]]], float(size), t_start)
         return self._stop(root, "no reachable frontier cluster left", t_start)
 
+    def _candidates(self, cells: np.ndarray, labels: np.ndarray) -> list[np.ndarray]:
+        """The wavefront cells of each cluster's voxels not yet given up on, for the clusters
+        with at least ``min_cluster`` such voxels."""
+        out = []
+        for k in range(int(labels.max()) + 1 if len(labels) else 0):
+            mine = cells[labels == k]
+            live = mine[self.tries[tuple(mine.T)] < self.config.max_tries]
+            if len(live) >= self.config.min_cluster:
+                out.append(live)
+        return out
+
     def _tried(self, mask: np.ndarray) -> None:
         self.tries[mask] += 1
+
+    def _around(self, cell: np.ndarray) -> np.ndarray:
+        """The cells within ``reach`` of ``cell``: the part of a cluster a visit there tried."""
+        mask = np.zeros(self.grid.shape, dtype=bool)
+        mask[tuple(cell)] = True
+        return self.grid.near(mask, self.config.reach)
 
     def _plan(self, node_poses, parent, prim, best, step, value, t_start) -> Plan:
         path = [0] + branch(parent, best)
