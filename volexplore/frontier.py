@@ -241,10 +241,11 @@ class FrontierPlanner:
         # The wavefront over known free space from the robot, and the tree it drives by.
         node_poses, parent, prim = self.tree.grow(root, c.horizon, self.max_nodes)
         free = self.grid.free(node_poses, parent)
-        here = np.zeros(self.grid.shape, dtype=bool)
-        here[tuple(self.grid.cells(root[:3, 3])[0])] = True
-        from_robot = wavefront(free, here)
         cell = self.grid.cells(root[:3, 3])[0]
+        here = np.zeros(self.grid.shape, dtype=bool)
+        here[tuple(cell)] = True
+        from_robot = wavefront(free, here)
+        around = self._around(cell)  # what a visit from here tries
         # The nearest reachable cluster by path length; after a try at one that fails here
         # (looked at from nearby already, or unreached), the next.
         ranked = []
@@ -261,8 +262,8 @@ class FrontierPlanner:
                 # Arrived: look around (Yamauchi's sensor sweep), or count the visit at once
                 # where the robot has already looked around nearby (it saw what it could).
                 self._target, self._closest, self._no_progress = mask, math.inf, 0
-                if not c.look_around or (self._looked & self._around(cell)).any():
-                    self._tried(mask & self._around(cell))
+                if not c.look_around or (self._looked & around).any():
+                    self._tried(mask & around)
                     continue
                 self._target_size = float(size)
                 self._turns = full_turn(self.primitives)
