@@ -155,6 +155,71 @@ def test_a_diagonal_tree_edge_connects_the_robot_to_its_node_across_cell_faces()
     assert free.sum() <= 12  # only the chord's cells and the steps between them
 
 
+def corridor_tree(direction_deg: float, half_width: float = 0.22) -> PrimitiveTree:
+    """The robot's ball at the origin and a straight corridor 3 m long leaving it at
+    ``direction_deg`` known free; everything else unknown (its edges are frontier voxels)."""
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3, slice_height=0.5)
+    axis = np.array([math.cos(math.radians(direction_deg)), math.sin(math.radians(direction_deg)), 0.0])
+    tsdf.mark_free(np.array([0.0, 0.0, 0.5]) + np.linspace(0.0, 3.0, 61)[:, None] * axis, half_width)
+    tsdf.mark_free(np.array([[0.0, 0.0, 0.5]]), 0.24)
+    bounds = (np.array([-4.0, -4.0, 0.0]), np.array([4.0, 4.0, 1.0]))
+    pred = MeasurementPredictor(tsdf, vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
+    return PrimitiveTree(Config().planner, PRIMS, pred, 0.2, planar=True)
+
+
+def drive(planner, root: np.ndarray, steps: int) -> np.ndarray:
+    """Execute the planner's first steps from ``root``; the pose it ends at."""
+    for _ in range(steps):
+        plan = planner.plan(root)
+        if plan.first_step is None:
+            break
+        root = plan.first_step.poses(root, 4)[-1]
+    return root
+
+
+def test_frontier_planner_turns_round_to_leave_a_spot_it_cannot_drive_from_within_its_horizon(monkeypatch):
+    """The benchmark's Intel seed 2 stopped at 16 % coverage: the robot had driven into a
+    spot from which only turns in place were admissible within the 3-primitive horizon, so
+    no cluster was reachable through the tree.  Here the way out (a corridor behind the
+    robot, 5 degrees off its axis, barely wider than the robot) needs four turns first.  The
+    planner grows its tree deep enough to face any way; the mutation (no deeper tree) stops
+    where it stands.  The clusters' far parts count after the one around the robot was
+    tried (the corridor's edges are one cluster)."""
+    import dataclasses
+
+    import volexplore.frontier as frontier
+    tree = corridor_tree(175.0)
+    root = pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.0)
+    nodes, _, _ = tree.grow(root, Config().frontier_planner.horizon, 1000)
+    assert np.allclose(nodes[:, :3, 3], root[:3, 3])  # the trap: only turns within the horizon
+    config = dataclasses.replace(Config().frontier_planner, look_around=False)
+    end = drive(FrontierPlanner(config, tree, 1000), root, 30)
+    assert np.linalg.norm(end[:3, 3] - root[:3, 3]) > 0.5
+    monkeypatch.setattr(frontier, "full_turn", lambda primitives: [])
+    end = drive(FrontierPlanner(config, corridor_tree(175.0), 1000), root, 30)
+    assert np.linalg.norm(end[:3, 3] - root[:3, 3]) < 1e-9
+
+
+def test_the_robots_own_path_keeps_a_passage_narrower_than_the_cell_centres_connected():
+    """The wavefront's cells (20 cm) are coarser than the primitives: in a passage only a
+    little wider than the robot no cell centre is known free, so the benchmark's Intel seed 4
+    robot found every cluster beyond the one it had come through unreachable (18 %).  The
+    cells of the robot's own path (admissible when it drove them) join the wavefront."""
+    from volexplore.frontier import wavefront
+    tree = corridor_tree(0.0)
+    planner = FrontierPlanner(Config().frontier_planner, tree, 1000)
+    grid = planner.grid
+    far, near = pose_from_xyz_yaw(2.8, 0.0, 0.5, 0.0), pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.0)
+    free = grid.free_centres(far)
+    cells = [tuple(grid.cells(p[:3, 3])[0]) for p in (far, near)]
+    start = np.zeros(grid.shape, dtype=bool)
+    start[cells[0]] = True
+    assert not np.isfinite(wavefront(free, start)[cells[1]])  # no way by the cell centres
+    for x in np.linspace(0.0, 2.8, 7):  # the robot drove the corridor (each replan's pose)
+        planner.plan(pose_from_xyz_yaw(x, 0.0, 0.5, 0.0))
+    assert np.isfinite(wavefront(free | planner.driven, start)[cells[1]])
+
+
 # ---------------------------------------------------------------- exploration
 def small_room_run(kind: str, steps: int):
     """A generated 5 m x 5 m room with two round obstacles, the 2D scenes' settings."""

@@ -62,19 +62,28 @@ class WavefrontGrid:
 
     def free(self, node_poses: np.ndarray, parent: np.ndarray | None = None) -> np.ndarray:
         """Known-free cells (the planner's collision rule at the cell centres, the robot
-        standing at ``node_poses[0]``), and the cells of the tree's nodes (admissible poses);
-        given the tree's ``parent``s, also the cells on the chord of every edge (admissible
-        all along), which keeps the tree connected where cell centres are not known free."""
+        standing at ``node_poses[0]``), and the cells of the tree (:meth:`tree_cells`)."""
+        return self.free_centres(node_poses[0]) | self.tree_cells(node_poses, parent)
+
+    def free_centres(self, T_world_body: np.ndarray) -> np.ndarray:
+        """Cells whose centres the robot may stand at (the planner's collision rule), the
+        robot standing at ``T_world_body`` (world from body)."""
         shape = self.shape
         ii = np.stack(np.meshgrid(*(np.arange(n) for n in shape), indexing="ij"), axis=-1).reshape(-1, 3)
         centres = self.predictor.lo + (ii + 0.5) * self.cell
         if self.planar:
-            centres[:, 2] = node_poses[0, 2, 3]
-        free = self.predictor.known_free(centres, self.clearance, body=node_poses[0, :3, 3]).reshape(shape)
-        free[tuple(self.cells(node_poses[:, :3, 3]).T)] = True
+            centres[:, 2] = T_world_body[2, 3]
+        return self.predictor.known_free(centres, self.clearance, body=T_world_body[:3, 3]).reshape(shape)
+
+    def tree_cells(self, node_poses: np.ndarray, parent: np.ndarray | None = None) -> np.ndarray:
+        """The cells of the tree's nodes (admissible poses); given the tree's ``parent``s,
+        also the cells on the chord of every edge (admissible all along), which keeps the
+        tree connected where cell centres are not known free."""
+        mask = np.zeros(self.shape, dtype=bool)
+        mask[tuple(self.cells(node_poses[:, :3, 3]).T)] = True
         if parent is not None and len(parent) > 1:
-            self.mark_chords(free, node_poses[parent[1:], :3, 3], node_poses[1:, :3, 3])
-        return free
+            self.mark_chords(mask, node_poses[parent[1:], :3, 3], node_poses[1:, :3, 3])
+        return mask
 
     def mark_chords(self, mask: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
         """Set in ``mask`` the cells on the chords from points ``a`` (N, 3) to ``b`` (N, 3),
@@ -95,11 +104,12 @@ class WavefrontGrid:
         size = (2 * k + 1, 2 * k + 1, 1 if self.planar else 2 * k + 1)
         return ndimage.maximum_filter(mask.astype(np.uint8), size=size, mode="constant") > 0
 
-    def nearest_node(self, node_poses: np.ndarray, dist: np.ndarray) -> int:
+    def nearest_node(self, node_poses: np.ndarray, dist: np.ndarray, leave_root: bool = False) -> int:
         """The tree node nearest the goals along the wavefront ``dist`` (cell steps from the
         goal cells); among equally near ones, the one heading most nearly down the
         wavefront from where the robot stands (turn before going).  0 (the root) where no
-        node gets closer, or the root cannot reach a goal."""
+        node gets closer (with ``leave_root``: where the tree has no other node that can
+        reach a goal; the best of the others otherwise), or the root cannot reach a goal."""
         node_cells = self.cells(node_poses[:, :3, 3])
         d_nodes = dist[tuple(node_cells.T)]
         if not np.isfinite(d_nodes[0]):
@@ -110,6 +120,8 @@ class WavefrontGrid:
         downhill = around[np.argmin(dist[tuple(around.T)])] - root
         heading = node_poses[:, :3, 0]  # body x axes
         score = d_nodes - 0.9 * (heading @ downhill.astype(np.float64))
+        if leave_root:
+            score[0] = np.inf
         best = int(np.argmin(score))
         return best if np.isfinite(score[best]) else 0
 
@@ -181,18 +193,27 @@ class FrontierPlanner:
     :meth:`GaussianTSDF.frontiers`) are clustered into connected components; a cluster of
     at least ``min_cluster`` voxels is a candidate, its goal the known-free cells within
     ``reach`` of its voxels.  The goal is the candidate nearest by path length over known
-    free space (the wavefront from the robot's cell).  The robot drives there by the
-    primitives: the first primitive towards the node of a ``horizon``-deep primitive tree
-    nearest the goal along the wavefront (as :class:`FrontierNavigator` does).  On arrival
+    free space (the wavefront from the robot's cell).  Known free for the wavefront: the
+    cells whose centres pass the collision rule, the cells of the robot's own path (it was
+    admissible; at the cell size a passage little wider than the robot has no free centre),
+    and the cells of the tree.  The robot drives there by the primitives: the first
+    primitive towards the node of a ``horizon``-deep primitive tree nearest the goal along
+    the wavefront (as :class:`FrontierNavigator` does), the least far one where none gets
+    closer; where only turns in place are admissible within the horizon, the tree grows a
+    full turn deeper.  A drive that stalls closes the wavefront's way on from the robot's
+    cell (cells no tree node reaches), so that the next goal is routed round.  On arrival
     (the robot's cell is a goal cell) it turns a full circle in place (Yamauchi's sensor
     sweep), unless it has already turned within ``reach`` of here (it saw what it could).
     A visit is one try at the part of the cluster within ``reach`` of the robot (a long
     cluster, a shadow edge whose near end the robot stands at, keeps its far part); a drive
-    that gets no closer for ``progress_steps`` replans, and a goal no tree node gets closer
-    to, are a try at the whole cluster.  Tries are counted per wavefront cell of a cluster's
+    that gets no closer for ``progress_steps`` replans (or does not leave the robot's cell,
+    whichever goal it heads for), and a robot that cannot move, are a try at the whole
+    cluster.  Tries are counted per wavefront cell of a cluster's
     voxels; voxels whose cells have had ``max_tries`` tries are given up on, and a cluster
-    with fewer than ``min_cluster`` voxels left is no candidate.  With no candidate left the
-    plan has no first step and says why.
+    with fewer than ``min_cluster`` voxels left is no candidate.  After tries, the candidates
+    are ranked again in the same replan (the far part of a cluster tried around the robot
+    is still one).  With no candidate left, or none reachable, the plan has no first step
+    and says why.
 
     ``Plan.best_value`` is the chosen cluster's size (frontier voxels).
     """
@@ -214,6 +235,10 @@ class FrontierPlanner:
         self._no_progress = 0
         self._target_size = 0.0  # its frontier voxels when the robot arrived
         self._looked = np.zeros(self.grid.shape, dtype=bool)  # the cells of past look-arounds
+        self.driven = np.zeros(self.grid.shape, dtype=bool)  #: the cells of the robot's own path
+        self._closed = np.zeros(self.grid.shape, dtype=bool)  # cells a stalled drive could not enter
+        self._last_position: np.ndarray | None = None
+        self._still, self._still_cell = 0, (-1, -1, -1)  # replans the robot has not left its cell
 
     def plan(self, T_world_body: np.ndarray) -> Plan:
         """The next step from ``T_world_body`` (world from body) towards the nearest
@@ -222,6 +247,7 @@ class FrontierPlanner:
         t_start = time.perf_counter()
         root = np.asarray(T_world_body, dtype=np.float64)
         self.predictor.refresh()
+        self._drove_to(root[:3, 3])
         # Look around on arrival: a full turn in place, then the visit counts as a try.
         if self._turns:
             step = self._turns.pop(0)
@@ -235,19 +261,49 @@ class FrontierPlanner:
         frontiers = tsdf.frontiers(self.predictor.lo, self.predictor.hi)
         labels = cluster_frontiers(frontiers, tsdf.voxel_size)
         cells = self.grid.cells(frontiers)
-        candidates = self._candidates(cells, labels)
-        if not candidates:
+        if not self._candidates(cells, labels):
             return self._stop(root, "no frontier cluster left", t_start)
         # The wavefront over known free space from the robot, and the tree it drives by.
         node_poses, parent, prim = self.tree.grow(root, c.horizon, self.max_nodes)
-        free = self.grid.free(node_poses, parent)
+        if np.all(np.linalg.norm(node_poses[:, :3, 3] - root[:3, 3], axis=1) < 1e-9):
+            # Only turns in place are admissible within the horizon (the robot drove into a
+            # spot it cannot reverse out of): grow deep enough to face any way and go.
+            turn = full_turn(self.primitives)
+            node_poses, parent, prim = self.tree.grow(root, c.horizon + len(turn), self.max_nodes)
+        # Known free: cell centres by the collision rule and where the robot drove (its own
+        # path was admissible; it keeps narrow passages connected at the cell size), less
+        # the cells a drive could not enter; and the tree's cells (admissible now).
+        tree = self.grid.tree_cells(node_poses, parent)
+        free = ((self.grid.free_centres(root) | self.driven) & ~self._closed) | tree
         cell = self.grid.cells(root[:3, 3])[0]
+        self._still = self._still + 1 if tuple(cell) == self._still_cell else 0
+        self._still_cell = tuple(cell)
         here = np.zeros(self.grid.shape, dtype=bool)
         here[tuple(cell)] = True
         from_robot = wavefront(free, here)
         around = self._around(cell)  # what a visit from here tries
         # The nearest reachable cluster by path length; after a try at one that fails here
-        # (looked at from nearby already, or unreached), the next.
+        # (looked at from nearby already, or unreached), the next; after tries, the clusters
+        # again (a cluster tried around the robot may have a far part left).
+        while candidates := self._candidates(cells, labels):
+            step, tried = self._visit_nearest(candidates, root, node_poses, parent, prim, free, tree, from_robot,
+                                              cell, around, t_start)
+            if step is not None:
+                return step
+            if not tried:
+                break
+        if not self._candidates(cells, labels):
+            return self._stop(root, "no frontier cluster left", t_start)
+        return self._stop(root, "no reachable frontier cluster left", t_start)
+
+    def _visit_nearest(self, candidates, root, node_poses, parent, prim, free, tree, from_robot, cell, around,
+                       t_start) -> tuple[Plan | None, bool]:
+        """The step towards (or the look-around at) the nearest candidate cluster that is
+        still to visit from here, or None; and whether tries were counted on the way (at
+        clusters visited or unreached from here: the caller ranks the clusters again)."""
+        c = self.config
+        here = np.zeros(self.grid.shape, dtype=bool)
+        here[tuple(cell)] = True
         ranked = []
         for mine in candidates:
             mask = np.zeros(self.grid.shape, dtype=bool)
@@ -257,6 +313,7 @@ class FrontierPlanner:
             if math.isfinite(d):
                 ranked.append((d, len(mine), mask, goal))
         ranked.sort(key=lambda r: (r[0], -r[1]))
+        tries = int(self.tries.sum())
         for d, size, mask, goal in ranked:
             if goal[here].any():
                 # Arrived: look around (Yamauchi's sensor sweep), or count the visit at once
@@ -268,7 +325,7 @@ class FrontierPlanner:
                 self._target_size = float(size)
                 self._turns = full_turn(self.primitives)
                 return self._plan(root[None], np.array([-1]), np.array([-1]), 0, self._turns.pop(0),
-                                  float(size), t_start)
+                                  float(size), t_start), True
             # Drive: the first primitive towards the tree node nearest the goal.
             if not (mask & self._target).any():
                 self._target, self._closest, self._no_progress = mask, math.inf, 0
@@ -276,14 +333,25 @@ class FrontierPlanner:
                 self._closest, self._no_progress = d, 0
             else:
                 self._no_progress += 1
-            best = self.grid.nearest_node(node_poses, wavefront(free, goal))
-            if best == 0 or self._no_progress >= c.progress_steps:
-                self._tried(mask)  # unreached: no node gets closer, or the drive stalled
-                self._closest, self._no_progress = math.inf, 0
+            # (Where no node gets closer, the least bad one: the wavefront's cells are coarser
+            # than the primitives, so a way round can take a step back first.)
+            dist = wavefront(free, goal)
+            best = self.grid.nearest_node(node_poses, dist, leave_root=True)
+            stalled = self._no_progress >= c.progress_steps or self._still >= c.progress_steps
+            if stalled:
+                # The drive stalled (no closer, or not out of the robot's cell, whichever goal
+                # it headed for): the wavefront's way on from here is not one the robot can
+                # take (a passage that narrowed in the map since it drove it, or one that
+                # needs a heading it cannot turn to there).  Close those cells.
+                self._close_way_on(cell, dist, tree)
+            if best == 0 or stalled:
+                self._tried(mask)  # unreached: the robot cannot move, or the drive stalled
+                self._closest, self._no_progress, self._still = math.inf, 0, 0
                 continue
             path = branch(parent, best)
-            return self._plan(node_poses, parent, prim, best, self.primitives[prim[path[0]]], float(size), t_start)
-        return self._stop(root, "no reachable frontier cluster left", t_start)
+            return self._plan(node_poses, parent, prim, best, self.primitives[prim[path[0]]], float(size),
+                              t_start), True
+        return None, int(self.tries.sum()) > tries
 
     def _candidates(self, cells: np.ndarray, labels: np.ndarray) -> list[np.ndarray]:
         """The wavefront cells of each cluster's voxels not yet given up on, for the clusters
@@ -295,6 +363,20 @@ class FrontierPlanner:
             if len(live) >= self.config.min_cluster:
                 out.append(live)
         return out
+
+    def _drove_to(self, position: np.ndarray) -> None:
+        """The robot stands at ``position``: the cells from the last one here are its path."""
+        last = position if self._last_position is None else self._last_position
+        self.grid.mark_chords(self.driven, last[None], position[None])
+        self._last_position = position.copy()
+
+    def _close_way_on(self, cell: np.ndarray, dist: np.ndarray, tree: np.ndarray) -> None:
+        """Close the neighbours of ``cell`` closer to the goal along ``dist`` that no tree
+        node reaches: the wavefront goes on from there no more."""
+        around = cell + _FACES
+        around = around[np.all((around >= 0) & (around < self.grid.shape), axis=1)]
+        on = around[(dist[tuple(around.T)] < dist[tuple(cell)]) & ~tree[tuple(around.T)]]
+        self._closed[tuple(on.T)] = True
 
     def _tried(self, mask: np.ndarray) -> None:
         self.tries[mask] += 1
