@@ -98,6 +98,11 @@ class WavefrontGrid:
         for cells in [chord] + steps:
             mask[tuple(cells.reshape(-1, 3).T)] = True
 
+    def neighbours(self, cell: np.ndarray) -> np.ndarray:
+        """The face neighbours (K, 3) of ``cell`` inside the grid (the wavefront's steps)."""
+        around = cell + _FACES
+        return around[np.all((around >= 0) & (around < self.shape), axis=1)]
+
     def near(self, mask: np.ndarray, reach: float) -> np.ndarray:
         """Cells within ``reach`` metres (per axis) of a cell of ``mask``."""
         k = int(math.ceil(reach / self.cell))
@@ -115,8 +120,7 @@ class WavefrontGrid:
         if not np.isfinite(d_nodes[0]):
             return 0  # no goal reachable through known free space
         root = node_cells[0]
-        around = root + _FACES
-        around = around[np.all((around >= 0) & (around < self.shape), axis=1)]
+        around = self.neighbours(root)
         downhill = around[np.argmin(dist[tuple(around.T)])] - root
         heading = node_poses[:, :3, 0]  # body x axes
         score = d_nodes - 0.9 * (heading @ downhill.astype(np.float64))
@@ -292,7 +296,7 @@ class FrontierPlanner:
                 return step
             if not tried:
                 break
-        if not self._candidates(cells, labels):
+        if not candidates:  # tries used the last ones up
             return self._stop(root, "no frontier cluster left", t_start)
         return self._stop(root, "no reachable frontier cluster left", t_start)
 
@@ -302,8 +306,6 @@ class FrontierPlanner:
         still to visit from here, or None; and whether tries were counted on the way (at
         clusters visited or unreached from here: the caller ranks the clusters again)."""
         c = self.config
-        here = np.zeros(self.grid.shape, dtype=bool)
-        here[tuple(cell)] = True
         ranked = []
         for mine in candidates:
             mask = np.zeros(self.grid.shape, dtype=bool)
@@ -315,7 +317,7 @@ class FrontierPlanner:
         ranked.sort(key=lambda r: (r[0], -r[1]))
         tries = int(self.tries.sum())
         for d, size, mask, goal in ranked:
-            if goal[here].any():
+            if goal[tuple(cell)]:
                 # Arrived: look around (Yamauchi's sensor sweep), or count the visit at once
                 # where the robot has already looked around nearby (it saw what it could).
                 self._target, self._closest, self._no_progress = mask, math.inf, 0
@@ -373,8 +375,7 @@ class FrontierPlanner:
     def _close_way_on(self, cell: np.ndarray, dist: np.ndarray, tree: np.ndarray) -> None:
         """Close the neighbours of ``cell`` closer to the goal along ``dist`` that no tree
         node reaches: the wavefront goes on from there no more."""
-        around = cell + _FACES
-        around = around[np.all((around >= 0) & (around < self.grid.shape), axis=1)]
+        around = self.grid.neighbours(cell)
         on = around[(dist[tuple(around.T)] < dist[tuple(cell)]) & ~tree[tuple(around.T)]]
         self._closed[tuple(on.T)] = True
 
