@@ -101,9 +101,12 @@ def test_a_task_that_raises_inside_ray_is_recorded_as_failed(ray_sweep, failing_
     assert all(rows[t.run_id]["status"] == "ok" for t in tasks)
 
 
-def test_ray_kills_a_task_over_its_time_limit(ray_session, tasks, tmp_path):
+def test_ray_kills_a_task_over_its_time_limit(ray_session, tmp_path):
+    # The scene's full budget (400 steps, over a minute), so that no host finishes it inside
+    # the limit (the tiny sweep's 6 steps did, on an idle host with warm kernel caches).
+    (long_task,) = plan_sweep(["circles"], ["mi_tree"], [0])
     t0 = time.perf_counter()
-    report = run_sweep(tasks[:1], tmp_path, workers="ray", time_limit_s=0.5, progress=False)
+    report = run_sweep([long_task], tmp_path, workers="ray", time_limit_s=0.5, progress=False)
     (row,) = report.rows
     assert row["status"] == "failed" and row["error"] == "time limit of 0.5 s exceeded"
     assert time.perf_counter() - t0 < 10
