@@ -155,6 +155,37 @@ def test_a_diagonal_tree_edge_connects_the_robot_to_its_node_across_cell_faces()
     assert free.sum() <= 12  # only the chord's cells and the steps between them
 
 
+def test_frontier_goal_cells_are_where_a_level_look_around_sees_the_cluster():
+    """3D: a goal cell is one from which a level turn in place sees a cluster voxel: its
+    horizontal distance from the camera's minimum range (no reading nearer) to that plus
+    ``reach``, inside the vertical half field of view.  Hand values for 0.2 m cells, a
+    0.5 m minimum range, reach 0.5 m, a 45 degree vertical field (tan 22.5 = 0.414).  2D:
+    the box of ``reach``."""
+    from volexplore.frontier import WavefrontGrid
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+    bounds = (np.array([0.0, 0.0, 0.0]), np.array([4.0, 4.0, 2.0]))
+    camera = vx.PinholeCamera.from_fov(16, 12, 58.0, 45.0, min_range=0.5, max_range=4.0)
+    grid = WavefrontGrid(MeasurementPredictor(tsdf, camera, sigma0=1.0, bounds=bounds), 0.2, 0.2, planar=False)
+    sight = grid.sight(0.5, camera)
+    k, kz = sight.shape[0] // 2, sight.shape[2] // 2
+    assert (k, kz) == (5, 3)
+
+    def seen(dx, dy, dz):
+        return bool(sight[k + dx, k + dy, kz + dz])
+
+    assert not seen(0, 0, 0) and not seen(2, 0, 0) and not seen(1, 2, 0)  # 0.4, 0.45 m: nearer than 0.5 m
+    assert seen(3, 0, 0) and seen(0, -5, 0) and seen(3, 4, 0) and not seen(4, 4, 0)  # 0.6, 1.0, 1.0, 1.13 m
+    assert seen(5, 0, 2) and seen(3, 0, -1) and not seen(3, 0, 2) and not seen(5, 0, 3)  # 0.4 <= 0.414, ...
+    assert np.array_equal(sight, sight[::-1, ::-1, ::-1])  # symmetric: "sees" and "is seen from" agree
+    # Goal cells of one voxel cell: a ring round it, nothing above or below it.
+    mask = np.zeros(grid.shape, dtype=bool)
+    mask[10, 10, 5] = True
+    goal = grid.within(mask, sight)
+    assert goal[13, 10, 5] and goal[10, 15, 4] and not goal[10, 10, 3] and not goal[11, 10, 5]
+    flat = WavefrontGrid(MeasurementPredictor(tsdf, camera, sigma0=1.0, bounds=bounds), 0.2, 0.2, planar=True)
+    assert flat.sight(0.5, camera).shape == (7, 7, 1) and flat.sight(0.5, camera).all()
+
+
 def corridor_tree(direction_deg: float, half_width: float = 0.22) -> PrimitiveTree:
     """The robot's ball at the origin and a straight corridor 3 m long leaving it at
     ``direction_deg`` known free; everything else unknown (its edges are frontier voxels)."""
@@ -218,6 +249,25 @@ def test_the_robots_own_path_keeps_a_passage_narrower_than_the_cell_centres_conn
     for x in np.linspace(0.0, 2.8, 7):  # the robot drove the corridor (each replan's pose)
         planner.plan(pose_from_xyz_yaw(x, 0.0, 0.5, 0.0))
     assert np.isfinite(wavefront(free | planner.driven, start)[cells[1]])
+
+
+def test_a_drive_that_keeps_the_robot_within_two_cells_is_hemmed_in():
+    """The office's frontier robot cycled for 250 of its 400 steps between two cells 0.25 m
+    apart: each step towards one goal brought the other nearer, the progress count is per goal
+    and it left its cell every step, so no stall was seen.  A drive that keeps the robot
+    within two cells (0.4 m) of where it stood ``progress_steps`` replans ago is one."""
+    planner = FrontierPlanner(Config().frontier_planner, corridor_tree(0.0), 1000)
+    n = planner.config.progress_steps
+    a, b = np.array([1.0, 0.0, 0.5]), np.array([1.2, 0.15, 0.5])
+    for i in range(n - 1):
+        planner._recent.append(a if i % 2 else b)
+        assert not planner._hemmed_in()  # too few replans to say
+    planner._recent.append(a)
+    assert planner._hemmed_in()
+    planner._recent.clear()
+    for i in range(n):  # a slow drive: 0.06 m a replan, 0.42 m in all
+        planner._recent.append(a + [0.06 * i, 0.0, 0.0])
+    assert not planner._hemmed_in()
 
 
 # ---------------------------------------------------------------- exploration
@@ -298,5 +348,5 @@ def test_frontier_explores_the_hallway_past_its_shadow_edges(monkeypatch):
 
     out = run()
     assert out["coverage"] >= 0.95, out["stop_reason"]
-    monkeypatch.setattr(FrontierPlanner, "_around", lambda self, cell: np.ones(self.grid.shape, dtype=bool))
+    monkeypatch.setattr(FrontierPlanner, "_seen_from", lambda self, cell: np.ones(self.grid.shape, dtype=bool))
     assert run()["coverage"] < 0.7

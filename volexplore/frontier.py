@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -34,6 +36,7 @@ from .config import Config, FrontierConfig, FrontierPlannerConfig
 from .planner import Plan, PrimitiveTree, branch
 from .predictor import MeasurementPredictor
 from .robot import MotionPrimitive, full_turn
+from .sensors import PinholeCamera
 
 #: Neighbour offsets of a cell (6-connected: the wavefront's steps).
 _FACES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
@@ -108,6 +111,30 @@ class WavefrontGrid:
         k = int(math.ceil(reach / self.cell))
         size = (2 * k + 1, 2 * k + 1, 1 if self.planar else 2 * k + 1)
         return ndimage.maximum_filter(mask.astype(np.uint8), size=size, mode="constant") > 0
+
+    def sight(self, reach: float, sensor) -> np.ndarray:
+        """The cell offsets at which a level turn in place sees a cell (a footprint for
+        :meth:`within`).  3D: horizontal distance from ``sensor.min_range`` to
+        ``min_range + reach``, and inside the vertical half field of view (a camera's
+        nearer depths are no readings, and a turn does not look up or down).  2D: within
+        ``reach`` per axis (the slice has no elevation, and a row sensor's minimum range
+        lies inside a cell)."""
+        if self.planar:
+            k = int(math.ceil(reach / self.cell))
+            return np.ones((2 * k + 1, 2 * k + 1, 1), dtype=bool)
+        near, far = sensor.min_range, sensor.min_range + reach
+        # tan of the vertical half field of view (a row sensor's row is level)
+        slope = (sensor.height / 2.0) / sensor.fy if isinstance(sensor, PinholeCamera) else 0.0
+        k = int(math.ceil(far / self.cell))
+        kz = int(math.ceil(far * slope / self.cell))
+        o = np.mgrid[-k:k + 1, -k:k + 1, -kz:kz + 1] * self.cell
+        h = np.hypot(o[0], o[1])
+        return (h >= near) & (h <= far) & (np.abs(o[2]) <= h * slope)
+
+    @staticmethod
+    def within(mask: np.ndarray, footprint: np.ndarray) -> np.ndarray:
+        """Cells with a cell of ``mask`` at an offset of ``footprint`` (symmetric)."""
+        return ndimage.maximum_filter(mask.astype(np.uint8), footprint=footprint, mode="constant") > 0
 
     def nearest_node(self, node_poses: np.ndarray, dist: np.ndarray, leave_root: bool = False) -> int:
         """The tree node nearest the goals along the wavefront ``dist`` (cell steps from the
@@ -188,6 +215,24 @@ def cluster_frontiers(centres: np.ndarray, voxel_size: float) -> np.ndarray:
     return rank[of_voxel]
 
 
+@dataclass
+class Replan:
+    """What one replan of :class:`FrontierPlanner` knows: the robot, its primitive tree and
+    the wavefront over known free space from the robot's cell."""
+
+    root: np.ndarray  #: world from body, the robot now
+    node_poses: np.ndarray  #: the tree's poses (world from body), the root first
+    parent: np.ndarray
+    prim: np.ndarray  #: the primitive into each node
+    free: np.ndarray  #: known-free cells of the wavefront
+    tree: np.ndarray  #: the tree's cells (admissible now)
+    from_robot: np.ndarray  #: wavefront distance from the robot's cell, cells
+    cell: np.ndarray  #: the robot's cell
+    around: np.ndarray  #: the cells within ``reach`` of the robot (a look-around there covers here)
+    seen: np.ndarray  #: the cells a look-around from here sees: what a visit from here tries
+    t_start: float
+
+
 class FrontierPlanner:
     """Classic frontier exploration (B. Yamauchi, "A frontier-based approach for autonomous
     exploration", CIRA 1997), on the same sensor, map, motion primitives and collision rule
@@ -195,8 +240,10 @@ class FrontierPlanner:
 
     Every replan: the frontier voxels (unseen voxels face-adjacent to seen free ones,
     :meth:`GaussianTSDF.frontiers`) are clustered into connected components; a cluster of
-    at least ``min_cluster`` voxels is a candidate, its goal the known-free cells within
-    ``reach`` of its voxels.  The goal is the candidate nearest by path length over known
+    at least ``min_cluster`` voxels is a candidate, its goal the known-free cells from which
+    the look-around on arrival sees some of its voxels (:meth:`WavefrontGrid.sight`: within
+    ``reach`` in 2D; in 3D from the camera's minimum range to ``reach`` beyond it, inside the
+    vertical half field of view).  The goal is the candidate nearest by path length over known
     free space (the wavefront from the robot's cell).  Known free for the wavefront: the
     cells whose centres pass the collision rule, the cells of the robot's own path (it was
     admissible; at the cell size a passage little wider than the robot has no free centre),
@@ -208,11 +255,11 @@ class FrontierPlanner:
     cell (cells no tree node reaches), so that the next goal is routed round.  On arrival
     (the robot's cell is a goal cell) it turns a full circle in place (Yamauchi's sensor
     sweep), unless it has already turned within ``reach`` of here (it saw what it could).
-    A visit is one try at the part of the cluster within ``reach`` of the robot (a long
+    A visit is one try at the part of the cluster the look-around sees from there (a long
     cluster, a shadow edge whose near end the robot stands at, keeps its far part); a drive
-    that gets no closer for ``progress_steps`` replans (or does not leave the robot's cell,
-    whichever goal it heads for), and a robot that cannot move, are a try at the whole
-    cluster.  Tries are counted per wavefront cell of a cluster's
+    that gets no closer for ``progress_steps`` replans (or that keeps the robot within two
+    cells of where it stood ``progress_steps`` replans ago, whichever goals it heads for),
+    and a robot that cannot move, are a try at the whole cluster.  Tries are counted per wavefront cell of a cluster's
     voxels; voxels whose cells have had ``max_tries`` tries are given up on, and a cluster
     with fewer than ``min_cluster`` voxels left is no candidate.  After tries, the candidates
     are ranked again in the same replan (the far part of a cluster tried around the robot
@@ -232,6 +279,7 @@ class FrontierPlanner:
         self.predictor = tree.predictor
         self.max_nodes = int(max_nodes)
         self.grid = WavefrontGrid(tree.predictor, config.cell, tree.clearance, tree.planar)
+        self._sight = self.grid.sight(config.reach, tree.predictor.sensor)  # offsets a look-around sees
         self.tries = np.zeros(self.grid.shape, dtype=np.int64)  #: tries at the clusters with voxels in each cell
         self._turns: list[MotionPrimitive] = []  # the look-around on arrival still to execute
         self._target = np.zeros(self.grid.shape, dtype=bool)  # cells of the cluster being visited
@@ -242,7 +290,9 @@ class FrontierPlanner:
         self.driven = np.zeros(self.grid.shape, dtype=bool)  #: the cells of the robot's own path
         self._closed = np.zeros(self.grid.shape, dtype=bool)  # cells a stalled drive could not enter
         self._last_position: np.ndarray | None = None
-        self._still, self._still_cell = 0, (-1, -1, -1)  # replans the robot has not left its cell
+        # where the robot stood at its last drive replans: a drive that keeps it within two
+        # cells of where it was is hemmed in (it cycles between goals, or cannot get out)
+        self._recent: deque[np.ndarray] = deque(maxlen=config.progress_steps)
 
     def plan(self, T_world_body: np.ndarray) -> Plan:
         """The next step from ``T_world_body`` (world from body) towards the nearest
@@ -258,7 +308,7 @@ class FrontierPlanner:
             if not self._turns:
                 cell = self.grid.cells(root[:3, 3])[0]
                 self._looked[tuple(cell)] = True
-                self._tried(self._target & self._around(cell))
+                self._tried(self._target & self._seen_from(cell))
             return self._plan(root[None], np.array([-1]), np.array([-1]), 0, step, self._target_size, t_start)
         # Clusters: connected frontier voxels, large enough, not given up on.
         tsdf = self.predictor.tsdf
@@ -280,18 +330,17 @@ class FrontierPlanner:
         tree = self.grid.tree_cells(node_poses, parent)
         free = ((self.grid.free_centres(root) | self.driven) & ~self._closed) | tree
         cell = self.grid.cells(root[:3, 3])[0]
-        self._still = self._still + 1 if tuple(cell) == self._still_cell else 0
-        self._still_cell = tuple(cell)
-        here = np.zeros(self.grid.shape, dtype=bool)
-        here[tuple(cell)] = True
-        from_robot = wavefront(free, here)
-        around = self._around(cell)  # what a visit from here tries
+        self._recent.append(root[:3, 3].copy())
+        start = np.zeros(self.grid.shape, dtype=bool)
+        start[tuple(cell)] = True
+        from_robot = wavefront(free, start)
         # The nearest reachable cluster by path length; after a try at one that fails here
         # (looked at from nearby already, or unreached), the next; after tries, the clusters
         # again (a cluster tried around the robot may have a far part left).
+        here = Replan(root, node_poses, parent, prim, free, tree, from_robot, cell, self._around(cell),
+                      self._seen_from(cell), t_start)
         while candidates := self._candidates(cells, labels):
-            step, tried = self._visit_nearest(candidates, root, node_poses, parent, prim, free, tree, from_robot,
-                                              cell, around, t_start)
+            step, tried = self._visit_nearest(candidates, here)
             if step is not None:
                 return step
             if not tried:
@@ -300,34 +349,33 @@ class FrontierPlanner:
             return self._stop(root, "no frontier cluster left", t_start)
         return self._stop(root, "no reachable frontier cluster left", t_start)
 
-    def _visit_nearest(self, candidates, root, node_poses, parent, prim, free, tree, from_robot, cell, around,
-                       t_start) -> tuple[Plan | None, bool]:
+    def _visit_nearest(self, candidates: list[np.ndarray], here: Replan) -> tuple[Plan | None, bool]:
         """The step towards (or the look-around at) the nearest candidate cluster that is
-        still to visit from here, or None; and whether tries were counted on the way (at
+        still to visit from ``here``, or None; and whether tries were counted on the way (at
         clusters visited or unreached from here: the caller ranks the clusters again)."""
         c = self.config
         ranked = []
         for mine in candidates:
             mask = np.zeros(self.grid.shape, dtype=bool)
             mask[tuple(mine.T)] = True
-            goal = self.grid.near(mask, c.reach) & free
-            d = from_robot[goal].min() if goal.any() else math.inf
+            goal = self.grid.within(mask, self._sight) & here.free
+            d = here.from_robot[goal].min() if goal.any() else math.inf
             if math.isfinite(d):
                 ranked.append((d, len(mine), mask, goal))
         ranked.sort(key=lambda r: (r[0], -r[1]))
         tries = int(self.tries.sum())
         for d, size, mask, goal in ranked:
-            if goal[tuple(cell)]:
+            if goal[tuple(here.cell)]:
                 # Arrived: look around (Yamauchi's sensor sweep), or count the visit at once
                 # where the robot has already looked around nearby (it saw what it could).
                 self._target, self._closest, self._no_progress = mask, math.inf, 0
-                if not c.look_around or (self._looked & around).any():
-                    self._tried(mask & around)
+                if not c.look_around or (self._looked & here.around).any():
+                    self._tried(mask & here.seen)
                     continue
                 self._target_size = float(size)
                 self._turns = full_turn(self.primitives)
-                return self._plan(root[None], np.array([-1]), np.array([-1]), 0, self._turns.pop(0),
-                                  float(size), t_start), True
+                return self._plan(here.root[None], np.array([-1]), np.array([-1]), 0, self._turns.pop(0),
+                                  float(size), here.t_start), True
             # Drive: the first primitive towards the tree node nearest the goal.
             if not (mask & self._target).any():
                 self._target, self._closest, self._no_progress = mask, math.inf, 0
@@ -337,22 +385,25 @@ class FrontierPlanner:
                 self._no_progress += 1
             # (Where no node gets closer, the least bad one: the wavefront's cells are coarser
             # than the primitives, so a way round can take a step back first.)
-            dist = wavefront(free, goal)
-            best = self.grid.nearest_node(node_poses, dist, leave_root=True)
-            stalled = self._no_progress >= c.progress_steps or self._still >= c.progress_steps
+            dist = wavefront(here.free, goal)
+            best = self.grid.nearest_node(here.node_poses, dist, leave_root=True)
+            stalled = self._no_progress >= c.progress_steps or self._hemmed_in()
             if stalled:
-                # The drive stalled (no closer, or not out of the robot's cell, whichever goal
-                # it headed for): the wavefront's way on from here is not one the robot can
+                # The drive stalled (no closer, or not two cells from where it stood
+                # ``progress_steps`` replans ago, whichever goals it headed for: a cycle between
+                # two goals, each step towards one bringing the other nearer, ends here too):
+                # the wavefront's way on from here is not one the robot can
                 # take (a passage that narrowed in the map since it drove it, or one that
                 # needs a heading it cannot turn to there).  Close those cells.
-                self._close_way_on(cell, dist, tree)
+                self._close_way_on(here.cell, dist, here.tree)
             if best == 0 or stalled:
                 self._tried(mask)  # unreached: the robot cannot move, or the drive stalled
-                self._closest, self._no_progress, self._still = math.inf, 0, 0
+                self._closest, self._no_progress = math.inf, 0
+                self._recent.clear()
                 continue
-            path = branch(parent, best)
-            return self._plan(node_poses, parent, prim, best, self.primitives[prim[path[0]]], float(size),
-                              t_start), True
+            path = branch(here.parent, best)
+            step = self.primitives[here.prim[path[0]]]
+            return self._plan(here.node_poses, here.parent, here.prim, best, step, float(size), here.t_start), True
         return None, int(self.tries.sum()) > tries
 
     def _candidates(self, cells: np.ndarray, labels: np.ndarray) -> list[np.ndarray]:
@@ -379,11 +430,24 @@ class FrontierPlanner:
         on = around[(dist[tuple(around.T)] < dist[tuple(cell)]) & ~tree[tuple(around.T)]]
         self._closed[tuple(on.T)] = True
 
+    def _hemmed_in(self) -> bool:
+        """The last ``progress_steps`` drive replans all found the robot within two cells of
+        where the first did."""
+        if len(self._recent) < self._recent.maxlen:
+            return False
+        return max(float(np.linalg.norm(p - self._recent[0])) for p in self._recent) < 2.0 * self.grid.cell
+
     def _tried(self, mask: np.ndarray) -> None:
         self.tries[mask] += 1
 
+    def _seen_from(self, cell: np.ndarray) -> np.ndarray:
+        """The cells a look-around at ``cell`` sees: the part of a cluster a visit there tried."""
+        mask = np.zeros(self.grid.shape, dtype=bool)
+        mask[tuple(cell)] = True
+        return self.grid.within(mask, self._sight)
+
     def _around(self, cell: np.ndarray) -> np.ndarray:
-        """The cells within ``reach`` of ``cell``: the part of a cluster a visit there tried."""
+        """The cells within ``reach`` of ``cell`` (per axis): a look-around there covers them."""
         mask = np.zeros(self.grid.shape, dtype=bool)
         mask[tuple(cell)] = True
         return self.grid.near(mask, self.config.reach)
