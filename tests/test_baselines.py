@@ -259,13 +259,13 @@ def test_a_drive_that_keeps_the_robot_within_two_cells_is_hemmed_in():
     planner = FrontierPlanner(Config().frontier_planner, corridor_tree(0.0), 1000)
     n = planner.config.progress_steps
     a, b = np.array([1.0, 0.0, 0.5]), np.array([1.2, 0.15, 0.5])
-    for i in range(n - 1):
+    for i in range(n):
         planner._recent.append(a if i % 2 else b)
         assert not planner._hemmed_in()  # too few replans to say
-    planner._recent.append(a)
+    planner._recent.append(a)  # progress_steps replans after the first
     assert planner._hemmed_in()
     planner._recent.clear()
-    for i in range(n):  # a slow drive: 0.06 m a replan, 0.42 m in all
+    for i in range(n + 1):  # a slow drive: 0.06 m a replan, 0.48 m in all
         planner._recent.append(a + [0.06 * i, 0.0, 0.0])
     assert not planner._hemmed_in()
 

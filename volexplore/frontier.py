@@ -292,7 +292,7 @@ class FrontierPlanner:
         self._last_position: np.ndarray | None = None
         # where the robot stood at its last drive replans: a drive that keeps it within two
         # cells of where it was is hemmed in (it cycles between goals, or cannot get out)
-        self._recent: deque[np.ndarray] = deque(maxlen=config.progress_steps)
+        self._recent: deque[np.ndarray] = deque(maxlen=config.progress_steps + 1)
 
     def plan(self, T_world_body: np.ndarray) -> Plan:
         """The next step from ``T_world_body`` (world from body) towards the nearest
@@ -431,8 +431,8 @@ class FrontierPlanner:
         self._closed[tuple(on.T)] = True
 
     def _hemmed_in(self) -> bool:
-        """The last ``progress_steps`` drive replans all found the robot within two cells of
-        where the first did."""
+        """The robot is within two cells of where it stood ``progress_steps`` drive replans
+        ago, and has been at every replan since."""
         if len(self._recent) < self._recent.maxlen:
             return False
         return max(float(np.linalg.norm(p - self._recent[0])) for p in self._recent) < 2.0 * self.grid.cell
