@@ -186,6 +186,21 @@ def test_frontier_goal_cells_are_where_a_level_look_around_sees_the_cluster():
     assert flat.sight(0.5, camera).shape == (7, 7, 1) and flat.sight(0.5, camera).all()
 
 
+def test_goal_cells_filtered_over_the_clusters_box_equal_the_whole_grids():
+    """``WavefrontGrid.within`` filters only the box of the mask grown by the footprint; on
+    random masks and an asymmetric-sized footprint it equals the filter over the whole grid."""
+    from scipy import ndimage
+    from volexplore.frontier import WavefrontGrid
+    rng = np.random.default_rng(0)
+    footprint = rng.random((11, 11, 7)) < 0.5
+    footprint |= footprint[::-1, ::-1, ::-1]
+    for _ in range(100):
+        mask = np.zeros((30, 25, 12), dtype=bool)
+        mask[tuple(rng.integers(0, (30, 25, 12), size=(int(rng.integers(0, 6)), 3)).T)] = True
+        whole = ndimage.maximum_filter(mask.astype(np.uint8), footprint=footprint, mode="constant") > 0
+        assert np.array_equal(WavefrontGrid.within(mask, footprint), whole)
+
+
 def corridor_tree(direction_deg: float, half_width: float = 0.22) -> PrimitiveTree:
     """The robot's ball at the origin and a straight corridor 3 m long leaving it at
     ``direction_deg`` known free; everything else unknown (its edges are frontier voxels)."""

@@ -133,8 +133,19 @@ class WavefrontGrid:
 
     @staticmethod
     def within(mask: np.ndarray, footprint: np.ndarray) -> np.ndarray:
-        """Cells with a cell of ``mask`` at an offset of ``footprint`` (symmetric)."""
-        return ndimage.maximum_filter(mask.astype(np.uint8), footprint=footprint, mode="constant") > 0
+        """Cells with a cell of ``mask`` at an offset of ``footprint`` (symmetric).  Filtered
+        over the box of ``mask``'s cells grown by the footprint only (nothing outside it can
+        be reached: a cluster is small against the grid, the 3D footprint has ~850 cells)."""
+        out = np.zeros(mask.shape, dtype=bool)
+        idx = np.argwhere(mask)
+        if not len(idx):
+            return out
+        half = np.array(footprint.shape) // 2
+        lo = np.maximum(idx.min(axis=0) - half, 0)
+        hi = np.minimum(idx.max(axis=0) + half + 1, mask.shape)
+        box = tuple(slice(a, b) for a, b in zip(lo, hi))
+        out[box] = ndimage.maximum_filter(mask[box].astype(np.uint8), footprint=footprint, mode="constant") > 0
+        return out
 
     def nearest_node(self, node_poses: np.ndarray, dist: np.ndarray, leave_root: bool = False) -> int:
         """The tree node nearest the goals along the wavefront ``dist`` (cell steps from the
