@@ -219,7 +219,9 @@ def drive(planner, root: np.ndarray, steps: int) -> np.ndarray:
         plan = planner.plan(root)
         if plan.first_step is None:
             break
-        root = plan.first_step.poses(root, 4)[-1]
+        along = plan.first_step.poses(root, 4)
+        planner.moved(along)
+        root = along[-1]
     return root
 
 
@@ -261,8 +263,8 @@ def test_the_robots_own_path_keeps_a_passage_narrower_than_the_cell_centres_conn
     start = np.zeros(grid.shape, dtype=bool)
     start[cells[0]] = True
     assert not np.isfinite(wavefront(free, start)[cells[1]])  # no way by the cell centres
-    for x in np.linspace(0.0, 2.8, 7):  # the robot drove the corridor (each replan's pose)
-        planner.plan(pose_from_xyz_yaw(x, 0.0, 0.5, 0.0))
+    for x in np.linspace(0.0, 2.8, 7):  # the robot drove the corridor
+        planner.moved(pose_from_xyz_yaw(x, 0.0, 0.5, 0.0)[None])
     assert np.isfinite(wavefront(free | planner.driven, start)[cells[1]])
 
 
@@ -299,16 +301,17 @@ def small_room_run(kind: str, steps: int):
     return explorer, explorer.run()
 
 
-@pytest.mark.parametrize("kind, steps", [("frontier", 80), ("nbv", 30), ("mi_greedy", 30)])
+@pytest.mark.parametrize("kind, steps", [("frontier", 120), ("nbv", 30), ("mi_greedy", 30)])
 def test_each_planner_explores_a_small_room(kind, steps):
     explorer, result = small_room_run(kind, steps)
     coverage = result.steps[-1].coverage
     assert coverage >= 0.9, (kind, coverage, result.stop_reason)
-    assert min(s.clearance_m for s in result.steps) >= 0.2 - 1e-6  # the same collision rule held
-    # The frontier-goal fallback applies to the information planners only (the 2D
-    # scenes turn it off for them too).
-    assert explorer.agent.planner.frontier_fallback == (kind == "mi_greedy")
-    assert explorer.agent.navigator is None
+    # The same collision rule held: the plain rule of Sec. VI (the 2D default) keeps the
+    # radius less half a voxel (it tests the voxel centres)
+    assert min(s.clearance_m for s in result.steps) >= 0.2 - 0.5 * 0.05 - 1e-6
+    # The global layer applies to the information planners only.
+    assert explorer.agent.planner.uses_global_goals == (kind == "mi_greedy")
+    assert (explorer.agent.global_goals is None) == (kind != "mi_greedy")
     if kind == "frontier":  # it ends by its own rule
         assert result.stop_reason in ("no frontier cluster left", "no reachable frontier cluster left")
     if kind == "mi_greedy":

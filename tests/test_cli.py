@@ -110,3 +110,35 @@ def test_interrupted_run_leaves_a_complete_recording(tmp_path):
     rec = read_recording(rrd)
     assert rec.complete and len(rec.metrics["entropy"].values) > 1
     assert json.loads((tmp_path / "s.json").read_text())["stop_reason"] == "interrupted"
+
+
+def test_a_builtin_2d_scene_adds_nothing_to_the_library_defaults_but_its_scene():
+    """The library's 2D defaults are the ones that explore any map (the Intel map's settings
+    and the global layer); a builtin's ``explore.toml`` adds only what belongs to its scene, so
+    ``volexplore explore scenes/intel/intel.yaml`` (a file: the library defaults) runs as the
+    builtin ``intel`` does.  The reproduction keeps the paper's planner alone."""
+    from volexplore.config import Config, load_config
+    from volexplore.reproduce import environment_config
+    from volexplore.scene import SCENES_DIR
+
+    defaults = Config().for_mode(planar=True).to_dict()
+    for name in ("intel", "hallway", "circles"):
+        scene = load_config(SCENES_DIR / name / "explore.toml").for_mode(planar=True).to_dict()
+        differ = {f"{t}.{k}" for t in defaults if isinstance(defaults[t], dict)
+                  for k in defaults[t] if defaults[t][k] != scene[t][k]}
+        assert differ <= {"explore.map_log_every", "sensor.kind"}, (name, differ)  # kind: "row", as "auto" in 2D
+        assert defaults["frontier"]["enabled"] and not environment_config(name).frontier.enabled
+    assert defaults["planner"]["info_min"] == 200.0 and defaults["sensor"]["min_range"] == 0.1
+    volume = Config().for_mode(planar=False)
+    assert volume.planner.info_min == 1.0 and volume.sensor.min_range == 0.5 and volume.planner.strict_clearance
+
+
+def test_the_default_step_budget_scales_with_the_bounds():
+    from volexplore.config import ExploreConfig
+    from volexplore.explorer import step_budget
+
+    box = (np.zeros(3), np.array([28.95, 29.05, 1.0]))  # the Intel map's bounds: 841 m^2
+    assert step_budget(ExploreConfig(), box, planar=True) == 3533  # ceil(4.2 steps per m^2)
+    office = (np.array([36.0, 17.0, 0.0]), np.array([48.9, 27.05, 2.5]))  # 324 m^3
+    assert step_budget(ExploreConfig(), office, planar=False) == 406  # ceil(1.25 steps per m^3)
+    assert step_budget(ExploreConfig(max_steps=7), box, planar=True) == 7

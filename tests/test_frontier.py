@@ -3,9 +3,8 @@
 import numpy as np
 
 import volexplore as vx
-from volexplore.config import FrontierConfig
-from volexplore.frontier import FrontierNavigator, wavefront
-from volexplore.planner import PlannerConfig, TreePlanner
+from volexplore.config import Config
+from volexplore.frontier import build_global_goals, wavefront
 from volexplore.predictor import MeasurementPredictor
 from volexplore.robot import T_BODY_CAMERA, differential_drive_primitives
 from volexplore.se3 import pose_from_xyz_yaw
@@ -22,33 +21,64 @@ def test_wavefront_is_the_breadth_first_distance_through_free_cells():
     assert np.isinf(dist[2, 0, 0])  # a wall cell is never reached
 
 
-def test_navigator_turns_the_robot_towards_the_frontier_behind_it():
+def test_global_layer_turns_the_robot_towards_the_frontier_behind_it():
     """Free space ahead (+x) ends 2 m out in unseen space; the robot faces away (-x) and
-    its short tree cannot see the frontier: the navigator's step brings it closer."""
+    its short tree cannot see the frontier: the global layer's step turns it, its goal is
+    the cluster ahead with viewpoints within ``reach`` of it, and once the cluster has had
+    its tries there is no cluster left."""
     row = vx.RowSensor(121, 120.0, min_range=0.1, max_range=2.0)
     tsdf = vx.GaussianTSDF(0.05, trunc_pos=0.3, slice_height=0.5)
     T_body = pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.0)
-    for yaw in (0.0, 0.0):
-        tsdf.integrate(np.full(row.shape, np.inf, np.float32), row, pose_from_xyz_yaw(0, 0, 0.5, yaw) @ T_BODY_CAMERA)
+    tsdf.integrate(np.full(row.shape, np.inf, np.float32), row, T_body @ T_BODY_CAMERA)
     tsdf.mark_free(T_body[:3, 3][None], 0.3)
     bounds = (np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 1.0]))
     pred = MeasurementPredictor(tsdf, vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
     prims = differential_drive_primitives([0.0, 0.5], [-0.8, 0.0, 0.8], 1.0)
-    planner = TreePlanner(PlannerConfig(horizon=2, max_horizon=2), prims, pred, T_BODY_CAMERA, 0.2, planar=True)
+    config = Config()
+    goals = build_global_goals(config, pred, prims, planar=True)
     facing_away = pose_from_xyz_yaw(0.0, 0.0, 0.5, np.pi)
-    plan = planner.plan(facing_away)
-    nav = FrontierNavigator(FrontierConfig(), pred, 0.2, prims, planar=True)
-    frontiers = tsdf.frontiers(*bounds)
-    assert len(frontiers) > 0 and frontiers[:, 0].max() > 1.5
-    step = nav.first_step(plan, frontiers)
-    assert step is not None
-    # Its first step turns (it cannot drive forward into unknown space) and the chosen
-    # node lies closer, along the wavefront, to the frontier goals than where it stands.
-    assert step.omega[2] != 0.0
-    assert np.isfinite(nav.last_distance)
-    # Once every goal cell has been visited there is nowhere left to go.
-    nav.visited[:] = True
-    assert nav.first_step(plan, frontiers) is None
+    plan = goals.plan(facing_away)
+    assert plan.first_step is not None and plan.stop_reason == ""
+    # It cannot drive forward into unknown space: it turns.
+    assert plan.first_step.omega[2] != 0.0
+    # The goal: the cluster that reaches 2 m ahead (the seen wedge's edge), and viewpoints
+    # within reach of its cells.
+    view = goals.goal
+    assert len(view.frontiers) > 0 and view.frontiers[:, 0].max() > 1.5
+    assert len(view.target) > 0 and view.target[:, 0].max() > 1.5
+    reach = config.frontier_planner.reach + goals.grid.cell
+    gap = np.abs(view.viewpoints[:, None, :2] - view.target[None, :, :2]).max(axis=2).min(axis=1)
+    assert len(view.viewpoints) > 0 and np.all(gap <= reach + 1e-9)
+    # Every cluster tried max_tries times: none is left, and the give-up says why.
+    goals.interrupt()  # a look-around under way is void
+    goals.tries[:] = config.frontier_planner.max_tries
+    assert goals.plan(facing_away).stop_reason == "no frontier cluster left"
+    goals.tries[:] = 0
+    goals._tried(np.ones(goals.grid.shape, dtype=bool), "a reason")
+    assert goals.given_up == []  # one try is not a give-up
+    for _ in range(config.frontier_planner.max_tries - 1):
+        goals._tried(np.ones(goals.grid.shape, dtype=bool), "a reason")
+    assert goals.given_up == [(int(np.prod(goals.grid.shape)), "a reason")]
+
+
+def test_the_global_layer_ends_a_run_when_no_cluster_is_left():
+    """A closed 2D room explored with the library defaults ends by itself ("no frontier
+    cluster left") well before its budget; with the global layer off (the paper's planner
+    alone, as ``volexplore reproduce`` runs it) the same room runs on to the patience rule
+    or the budget."""
+    from volexplore.config import config_from_dict
+    from volexplore.explorer import Explorer
+    from volexplore.world import World
+
+    scene = vx.Scene.load("circles")
+    config = config_from_dict({"explore": {"max_steps": 300}})
+    result = Explorer(World(scene, 0), config).run()
+    assert result.stop_reason == "no frontier cluster left", result.stop_reason
+    assert len(result.steps) < 300
+    paper = config_from_dict({"explore": {"max_steps": len(result.steps) + 20}, "frontier": {"enabled": False}})
+    alone = Explorer(World(scene, 0), paper).run()
+    assert alone.stop_reason != "no frontier cluster left"
+    assert len(alone.steps) > len(result.steps)
 
 
 def test_agent_calls_a_map_that_stopped_growing_stalled():

@@ -48,7 +48,11 @@ def fingerprint(summary: dict) -> dict:
 
 
 def test_a_short_2d_run_is_the_one_before_the_redesign():
-    config = config_from_dict({"seed": 3, "explore": {"max_steps": 30}})
+    # The library defaults of then (the 2D defaults are the Intel map's settings now, and the
+    # global layer replaced the frontier goals, which this run never used)
+    config = config_from_dict({"seed": 3, "explore": {"max_steps": 30}, "sensor": {"min_range": 0.5},
+                               "motion": {"speeds": [0.0, 0.5]}, "frontier": {"enabled": False},
+                               "planner": {"info_min": 1.0, "strict_clearance": True}})
     out = run_exploration(vx.Scene.load("circles"), config, scene_label="circles", progress=False)
     assert fingerprint(out) == {
         "steps": 30, "look_around_steps": 7, "trajectory_sha256": "62f54559c7647c76",

@@ -233,7 +233,6 @@ def test_planning_never_reads_the_ground_truth(scene_name, monkeypatch):
     """The planner, the predictor and the frontier code see only the map: with every
     ground-truth method of the scene made to raise, a planning step, a prediction and a
     frontier goal still work."""
-    from volexplore.frontier import FrontierNavigator
     from volexplore.scene import Scene
 
     scene = vx.Scene.load(scene_name)
@@ -250,8 +249,8 @@ def test_planning_never_reads_the_ground_truth(scene_name, monkeypatch):
     plan = ex.agent.planner.plan(ex.T_world_body)
     assert plan.num_nodes > 1
     ex.agent.predictor.predict(plan.node_poses[1:3] @ T_BODY_CAMERA)
-    navigator = FrontierNavigator(cfg.frontier, ex.agent.predictor, cfg.robot.radius, ex.agent.planner.primitives, ex.planar)
-    navigator.first_step(plan, ex.agent.tsdf.frontiers(*ex.bounds))
+    ex.agent.global_goals.plan(ex.T_world_body)  # the global layer: clusters, viewpoints, a step
+    assert len(ex.agent.global_goals.goal.frontiers) > 0
     assert ex.agent.predictor.known_free(ex.T_world_body[None, :3, 3], cfg.robot.radius, body=ex.T_world_body[:3, 3]).all()
 
 

@@ -1,4 +1,4 @@
-"""The agent: map, predictor, planner and frontier goals (Sec. V, Algorithm 1).
+"""The agent: map, predictor, planner and the global layer (Sec. V, Algorithm 1).
 
 Given a depth image and the pose it was taken from, the agent fuses it into its map;
 given its current pose, it returns the next motion.  It reads nothing but its own map:
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import Config
-from .frontier import build_navigator
+from .frontier import GoalView, build_global_goals
 from .planner import Plan
 from .planners import build_planner
 from .predictor import build_predictor
@@ -26,13 +26,15 @@ from .tsdf import MapStatistics, build_tsdf
 class Decision:
     """The agent's next motion and why."""
 
-    primitive: MotionPrimitive | None  #: the motion to execute; None: no admissible motion
-    plan: Plan | None  #: the plan it came from; None for a look-around turn (no plan)
-    towards_frontier: bool = False  #: heading for a frontier goal (the tree found too little)
+    primitive: MotionPrimitive | None  #: the motion to execute; None: exploration ends here
+    plan: Plan | None  #: the planner's plan; None for a look-around turn (no plan)
+    towards_frontier: bool = False  #: the global layer chose it: heading for a frontier cluster
+    goal: GoalView | None = None  #: the global layer's clusters, target and viewpoints, where it chose
+    stop_reason: str = ""  #: why ``primitive`` is None
 
 
 class Agent:
-    """Map, predictor, planner and frontier navigator over one map.
+    """Map, predictor, planner and global layer over one map.
 
     Args:
         config: the run's configuration (each component builds itself from its part).
@@ -53,10 +55,10 @@ class Agent:
         self.predictor = build_predictor(config, self.tsdf, sensor, bounds)
         self.primitives = build_primitives(config.motion, planar)
         self.planner = build_planner(config, self.predictor, self.primitives, planar)
-        # The frontier-goal fallback helps the information planners only; the baselines run
-        # as their authors describe them.
-        self.navigator = build_navigator(config, self.predictor, self.planner.primitives, planar) \
-            if self.planner.frontier_fallback else None
+        # The global layer (frontier clusters with viewpoints) helps the information planners
+        # only; the baselines run as their authors describe them.
+        self.global_goals = build_global_goals(config, self.predictor, self.planner.primitives, planar) \
+            if self.planner.uses_global_goals else None
         self.seen_cells: list[int] = []  #: the map's seen cells after each integration
         self._looking: list[MotionPrimitive] = []
 
@@ -74,10 +76,11 @@ class Agent:
 
     def moved(self, along: np.ndarray) -> None:
         """The robot went through body poses ``along`` (K, 4, 4), world from body: its ball
-        was free all the way, and its end is no frontier goal any more."""
+        was free all the way (the planners keep the path they need)."""
         self.tsdf.mark_free(along[:, :3, 3], self.config.robot.radius)
-        if self.navigator is not None:
-            self.navigator.visit(along[-1, :3, 3])
+        self.planner.moved(along)
+        if self.global_goals is not None:
+            self.global_goals.moved(along)
 
     def look_around(self) -> list[MotionPrimitive]:
         """The start's look-around, in the order it is executed: a full turn in place in 2D;
@@ -103,16 +106,25 @@ class Agent:
             # Look around before the first motion (no plan: the step is a fixed turn).
             return Decision(self._looking.pop(0), None)
         self._looking = []
-        plan = self.planner.plan(T_world_body)  # Algorithm 1, lines 1-21
+        # The local layer: the paper's tree (Algorithm 1, lines 1-21).
+        plan = self.planner.plan(T_world_body)
         if plan.first_step is None:
-            return Decision(None, plan)
-        if self.navigator is not None and (plan.best_value <= self.config.planner.info_min or self.stalled()):
-            # Nothing worth seeing within the tree's reach (or what it promises does
-            # not materialise): head for the nearest frontier.
-            step_to_goal = self.navigator.first_step(plan, self.tsdf.frontiers(*self.bounds))
-            if step_to_goal is not None:
-                return Decision(step_to_goal, plan, towards_frontier=True)
-        return Decision(plan.first_step, plan)
+            return Decision(None, plan, stop_reason=plan.stop_reason or "no admissible motion primitive "
+                            "from the current pose")
+        if self.global_goals is None:
+            return Decision(plan.first_step, plan)
+        little = plan.best_value <= self.planner.info_min  # INFOMIN (Algorithm 1, line 15)
+        if not (little or self.stalled()):
+            self.global_goals.interrupt()  # the tree found enough: it chooses the motion
+            return Decision(plan.first_step, plan)
+        # The global layer: nothing worth INFOMIN within the tree's reach (or what it
+        # promises does not come): head for the nearest frontier cluster's viewpoints.
+        goal = self.global_goals.plan(T_world_body)
+        if goal.first_step is not None:
+            return Decision(goal.first_step, plan, towards_frontier=True, goal=self.global_goals.goal)
+        if goal.stop_reason == "no frontier cluster left":
+            return Decision(None, plan, stop_reason="no frontier cluster left")  # explored
+        return Decision(plan.first_step, plan)  # no cluster reachable now: the tree's step
 
     def can_move(self, T_world_body: np.ndarray) -> bool:
         """Whether some primitive that moves the robot is admissible from ``T_world_body``."""

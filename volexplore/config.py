@@ -9,7 +9,7 @@ a :class:`~volexplore.errors.ConfigError` that names it.
 The configuration is plain data: this module imports nothing of the algorithm.  Each
 component builds itself from its part in its own module: ``build_sensor`` (sensors),
 ``build_primitives`` (robot), ``build_tsdf`` (tsdf), ``build_predictor`` (predictor),
-``build_planner`` (planners), ``build_navigator`` (frontier).
+``build_planner`` (planners), ``build_global_goals`` (frontier).
 """
 
 from __future__ import annotations
@@ -36,6 +36,31 @@ KINECT_NOISE_COEFF = 1.425e-3
 #: information tree (Algorithm 1), its horizon-1 ablation, and the two baselines.
 PLANNER_KINDS = ("mi_tree", "mi_greedy", "frontier", "nbv")
 
+#: Defaults that differ between the 2D slice (a row sensor, differential drive) and 3D (a
+#: camera, SE(3) primitives).  A key left unset (None) takes its mode's value, resolved where
+#: the component is built (:func:`mode_default`) and shown resolved in a run's summary
+#: (:meth:`Config.for_mode`).  They are the library's defaults for any map of the mode: a
+#: builtin scene's ``explore.toml`` sets only what is specific to it (its sensor, its bounds).
+MODE_DEFAULTS = {
+    # A row sensor's minimum range: with 0.5 m the robot cannot see the walls of a narrow
+    # corridor beside it and never knows them free to pass (5 cm cells).
+    "sensor.min_range": {"2d": 0.1, "3d": 0.5},
+    # INFOMIN, nats (the paper gives no value): above what re-viewing mapped walls yields along
+    # a horizon-3 path, which grows with the planning sensor's rays: 15-200 nats for the row
+    # sensor's 80 rays, so that the horizon grows towards unseen space (~5 nats per unseen
+    # voxel at sigma0 = 1 m); 1 nat for the camera's 32 x 24 rays (README, Deviations).
+    "planner.info_min": {"2d": 200.0, "3d": 1.0},
+    # The strict collision rule closes the narrowest doors of a 2D map at 5 cm voxels.
+    "planner.strict_clearance": {"2d": False, "3d": True},
+}
+
+
+def mode_default(value, key: str, planar: bool):
+    """``value``, or where it is None the default of ``key`` (:data:`MODE_DEFAULTS`) for the
+    2D slice (``planar``) or 3D."""
+    return value if value is not None else MODE_DEFAULTS[key]["2d" if planar else "3d"]
+
+
 #: Depth noise models: ``"kinect"``, ``lambda(z^2) = noise_coeff * z^2`` (eq. 23); ``"constant"``,
 #: ``lambda = noise_coeff`` metres at every depth.
 NOISE_MODELS = ("kinect", "constant")
@@ -51,7 +76,7 @@ class SensorConfig:
     hfov_deg: float = 58.0  #: horizontal field of view (Kinect: about 58 x 45 degrees)
     vfov_deg: float = 45.0  #: vertical field of view (camera only)
     num_rays: int = 640  #: rays of the row sensor (one Kinect row)
-    min_range: float = 0.5  #: closest valid z-depth, m
+    min_range: float | None = None  #: closest valid z-depth, m; default: 0.1 (row sensor, 2D), 0.5 (camera, 3D)
     max_range: float = 4.5  #: farthest valid z-depth, m
     noise_coeff: float = KINECT_NOISE_COEFF  #: lambda(z^2) = noise_coeff * z^2 (eq. 23)
     noise_model: str = "kinect"  #: "kinect" (eq. 23) or "constant" (lambda = noise_coeff metres)
@@ -113,7 +138,8 @@ class MotionConfig:
     an SE(3) set (forward, climb, descend, yaw, pitch) in 3D."""
 
     duration: float = 1.0  #: seconds each primitive is held
-    speeds: list[float] = field(default_factory=lambda: [0.0, 0.5])  #: 2D linear speeds v, m/s
+    #: 2D linear speeds v, m/s (reversing lets the robot back out of tight spots it drove into)
+    speeds: list[float] = field(default_factory=lambda: [-0.25, 0.0, 0.5])
     yaw_rates: list[float] = field(default_factory=lambda: [-0.8, 0.0, 0.8])  #: 2D angular rates omega, rad/s
     speed: float = 0.4  #: 3D forward speed, m/s
     climb_rate: float = 0.25  #: 3D vertical speed, m/s
@@ -129,7 +155,12 @@ class MotionConfig:
 class ExploreConfig:
     """The explorer loop and its stopping rules."""
 
-    max_steps: int = 600  #: planning steps budget
+    #: planning steps budget; default: scaled with the exploration bounds, ``steps_per_area``
+    #: per m^2 (2D) or ``steps_per_volume`` per m^3 (3D).  A run with the global layer ends
+    #: by itself when no frontier cluster is left; the budget is a cap.
+    max_steps: int | None = None
+    steps_per_area: float = 4.2  #: 2D default budget per m^2 of the bounds (Intel: 3533 steps)
+    steps_per_volume: float = 1.25  #: 3D default budget per m^3 of the bounds (the bounded office: 406 steps)
     max_sim_time: float = 3600.0  #: simulated time budget, s
     stop_info: float = 0.5  #: nats: a replan whose best path is worth less counts as uninformative
     patience: int = 10  #: stop after this many uninformative replans in a row
@@ -144,8 +175,11 @@ class ExploreConfig:
 
     def __post_init__(self) -> None:
         for name in ("max_steps", "patience", "map_log_every"):
-            if getattr(self, name) < 1:
+            if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise ConfigError(f"explore.{name} must be >= 1, got {getattr(self, name)!r}")
+        for name in ("steps_per_area", "steps_per_volume"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"explore.{name} must be > 0, got {getattr(self, name)!r}")
         if self.start is not None and not 2 <= len(self.start) <= 4:
             raise ConfigError(f"explore.start must be [x, y], [x, y, z] or [x, y, z, yaw], got {self.start!r}")
         for name in ("bounds_min", "bounds_max"):
@@ -156,22 +190,18 @@ class ExploreConfig:
 
 @dataclass
 class FrontierConfig:
-    """Frontier goals (see :mod:`volexplore.frontier`)."""
+    """The global layer of the information planners (see :mod:`volexplore.frontier`): when
+    the tree finds at most ``info_min``, or the map stops growing, the goal is the nearest
+    frontier cluster's viewpoints (clusters, viewpoints and tries as ``[frontier_planner]``
+    sets them); exploration ends when no cluster is left."""
 
-    enabled: bool = True  #: steer towards frontiers when the tree finds at most info_min, or the robot stalls
-    cell: float = 0.2  #: wavefront cell size, m
-    reach: float = 1.5  #: frontier voxels within this distance of a cell make it a goal, m
-    min_voxels: int = 10  #: frontier voxels a goal cell needs within reach
+    enabled: bool = True  #: the global layer on; off: the paper's planner alone (``volexplore reproduce``)
     stall_steps: int = 10  #: the robot is stalled when over this many steps ...
     stall_gain: float = 0.002  #: ... the seen cells grew by less than this fraction
 
     def __post_init__(self) -> None:
-        for name in ("cell", "reach"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"frontier.{name} must be > 0, got {getattr(self, name)!r}")
-        if self.min_voxels < 1 or self.stall_steps < 1:
-            raise ConfigError(f"frontier.min_voxels and frontier.stall_steps must be >= 1, got "
-                              f"{self.min_voxels}, {self.stall_steps}")
+        if self.stall_steps < 1:
+            raise ConfigError(f"frontier.stall_steps must be >= 1, got {self.stall_steps}")
         if not self.stall_gain >= 0:
             raise ConfigError(f"frontier.stall_gain must be >= 0, got {self.stall_gain!r}")
 
@@ -188,10 +218,10 @@ class PlannerConfig:
     kind: str = "mi_tree"
     horizon: int = 3  #: T, the minimum planning horizon in primitives
     max_horizon: int = 12  #: the horizon extension stops here
-    #: INFOMIN, nats: extend the horizon while the best value is at most this.  The paper gives no
-    #: value; it should exceed what re-viewing mapped surfaces yields, which grows with the rays of
-    #: the planning sensor (the 2D scenes use 200: see their explore.toml)
-    info_min: float = 1.0
+    #: INFOMIN, nats: extend the horizon while the best value is at most this (and hand over to
+    #: the global layer).  The paper gives no value; it should exceed what re-viewing mapped
+    #: surfaces yields, which grows with the rays of the planning sensor; default: 200 (2D), 1 (3D)
+    info_min: float | None = None
     sigma0: float = 1.0  #: pseudo-prior standard deviation of unseen voxels (Sec. V), m; the paper: 0.001
     branch_and_bound: bool = True  #: prune branches that cannot beat the best path (same result)
     prune_distance: float = 0.2  #: overlap pruning: position cell of a node, m
@@ -200,8 +230,8 @@ class PlannerConfig:
     max_tilt_deg: float = 45.0  #: 3D: largest angle between the body's z axis and the vertical
     max_nodes: int = 20000  #: the tree stops growing beyond this many nodes
     #: collision check keeps the radius between voxel centres too (the plain rule of Sec. VI can
-    #: come about half a voxel closer); the 2D scenes turn it off: at 5 cm it closes narrow doors
-    strict_clearance: bool = True
+    #: come about half a voxel closer); default: on in 3D, off in 2D (at 5 cm it closes narrow doors)
+    strict_clearance: bool | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in PLANNER_KINDS:
@@ -217,8 +247,9 @@ class PlannerConfig:
 
 @dataclass
 class FrontierPlannerConfig:
-    """The ``frontier`` baseline: classic frontier exploration (Yamauchi 1997; see
-    :class:`volexplore.frontier.FrontierPlanner`)."""
+    """Frontier clusters with viewpoints: the ``frontier`` baseline, classic frontier
+    exploration (Yamauchi 1997; see :class:`volexplore.frontier.FrontierPlanner`), and the
+    global layer of the information planners (``[frontier]``)."""
 
     cell: float = 0.2  #: wavefront cell size, m
     min_cluster: int = 10  #: frontier voxels a cluster needs to be a goal
@@ -281,6 +312,14 @@ class Config:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    def for_mode(self, planar: bool) -> "Config":
+        """A copy with every key of :data:`MODE_DEFAULTS` left unset given its mode's value."""
+        data = self.to_dict()
+        for key in MODE_DEFAULTS:
+            table, name = key.split(".")
+            data[table][name] = mode_default(data[table][name], key, planar)
+        return _convert(Config, data, "")
 
 
 def _type_hints(cls: type) -> dict:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .agent import Agent
-from .config import Config
+from .config import Config, ExploreConfig
 from .planner import Plan
 from .sensors import build_sensor
 from .tsdf import MapStatistics
@@ -78,6 +78,16 @@ class ExplorationResult:
         }
 
 
+def step_budget(config: ExploreConfig, bounds: tuple[np.ndarray, np.ndarray], planar: bool) -> int:
+    """``explore.max_steps``, or where unset a budget that scales with the map: the bounds'
+    area (2D) or volume (3D) times ``steps_per_area`` or ``steps_per_volume``."""
+    if config.max_steps is not None:
+        return config.max_steps
+    extent = np.asarray(bounds[1], dtype=np.float64) - np.asarray(bounds[0], dtype=np.float64)
+    size = float(extent[0] * extent[1]) if planar else float(np.prod(extent))
+    return max(1, math.ceil(size * (config.steps_per_area if planar else config.steps_per_volume)))
+
+
 class Explorer:
     """One exploration run: the world, the agent, and the loop between them.
 
@@ -93,9 +103,10 @@ class Explorer:
     def __init__(self, world: World, config: Config, start: list[float] | None = None,
                  bounds: tuple[np.ndarray, np.ndarray] | None = None, coverage=None) -> None:
         self.world = world
-        self.config = config
         self.planar = world.planar
+        self.config = config = config.for_mode(self.planar)  # the mode's defaults filled in
         self.bounds = bounds if bounds is not None else exploration_bounds(config, world)[0]
+        self.max_steps = step_budget(config.explore, self.bounds, self.planar)
         self.T_world_body = world.start_pose(config, self.bounds, start)  # world from body
         self.agent = Agent(config, build_sensor(config.sensor, self.planar), self.bounds, self.planar,
                            slice_height=world.slice_height)
@@ -146,14 +157,13 @@ class Explorer:
         if cfg.look_around:
             agent.begin_look_around()
         try:
-            for step in range(1, cfg.max_steps + 1):
+            for step in range(1, self.max_steps + 1):
                 # Plan: the tree's first step (Algorithm 1, lines 1-21), a look-around turn,
                 # or a step towards a frontier goal (Sec. V).
                 decision = agent.next_motion(self.T_world_body)
                 plan, primitive = decision.plan, decision.primitive
                 if primitive is None:
-                    result.stop_reason = (plan.stop_reason if plan is not None and plan.stop_reason
-                                          else "no admissible motion primitive from the current pose")
+                    result.stop_reason = decision.stop_reason
                     break
                 if plan is None:
                     uninformative = 0
@@ -187,7 +197,7 @@ class Explorer:
                     result.stop_reason = f"simulated time budget of {cfg.max_sim_time} s spent"
                     break
             else:
-                result.stop_reason = f"step budget of {cfg.max_steps} steps spent"
+                result.stop_reason = f"step budget of {self.max_steps} steps spent"
         except KeyboardInterrupt:
             result.stop_reason = "interrupted"
         return result

@@ -1,22 +1,21 @@
-"""Frontier goals and classic frontier exploration, over one wavefront of known-free cells.
+"""Frontier clusters with viewpoints: the global layer of exploration, and classic
+frontier exploration, over one wavefront of known-free cells.
 
-Frontier goals (Sec. V): the tree planner sees information only as far as its horizon and
-the sensor's range reach.  When the best path it finds is worth at most ``info_min`` (after
-the horizon extension of Algorithm 1), every frontier within reach has been looked at, and
-the robot would wander.  In 3D it also happens that the tree keeps promising information
-that never comes (unseen voxels the prediction deems visible that the sensor does not
-reach, e.g. at grazing angles): the agent then sees the map stop growing
-(:meth:`volexplore.agent.Agent.stalled`).  The :class:`FrontierNavigator` then steers it
-towards the nearest place from which many frontier voxels (unseen voxels next to seen free
-space, which the predictor treats as surfaces with the pseudo-prior of Sec. V) lie within
-sensor range: a breadth-first wavefront over the cells of the exploration bounds that the
-map knows free (the same collision rule as the planner), from those goal cells out to the
-robot.  The first primitive of the tree path to the node nearest the goals (along the
-wavefront) is executed.  Places the robot has already stood at are no goals (a frontier
-that persists there cannot be seen from there).
+The paper's tree (Algorithm 1) is a receding horizon: it sees information only as far as
+its horizon and the sensor's range reach.  When the best path it finds is worth at most
+``info_min`` (after the horizon extension), every frontier within reach has been looked
+at, and the robot would wander; in 3D it also happens that the tree keeps promising
+information that never comes (the agent sees the map stop growing,
+:meth:`volexplore.agent.Agent.stalled`).  The global layer then supplies the goal: the
+frontier voxels (unseen voxels next to seen free space) are clustered, each cluster's
+viewpoints are the known-free cells from which a look-around sees part of it
+(:meth:`WavefrontGrid.sight`), and the robot drives to the cluster nearest by path length
+over known free space (a breadth-first wavefront); a cluster that stays after the robot
+stood at its viewpoints, or that no drive reaches, is given up on after ``max_tries``.  When
+no cluster is left, exploration is over.
 
-The ``frontier`` baseline (:class:`FrontierPlanner`, Yamauchi 1997) drives by the same
-wavefront machinery (:class:`WavefrontGrid`) to the nearest frontier cluster.
+The same machinery, driving on its own, is the ``frontier`` baseline (Yamauchi 1997):
+:class:`FrontierPlanner` is both.
 
 Only the map is read.
 """
@@ -32,7 +31,7 @@ import numpy as np
 from numba import njit
 from scipy import ndimage
 
-from .config import Config, FrontierConfig, FrontierPlannerConfig
+from .config import Config, FrontierPlannerConfig
 from .planner import Plan, PrimitiveTree, branch
 from .predictor import MeasurementPredictor
 from .robot import MotionPrimitive, full_turn
@@ -168,46 +167,6 @@ class WavefrontGrid:
         return best if np.isfinite(score[best]) else 0
 
 
-class FrontierNavigator:
-    """Chooses a first step towards the nearest frontier goal over known free space."""
-
-    def __init__(self, config: FrontierConfig, predictor: MeasurementPredictor, clearance: float,
-                 primitives: tuple[MotionPrimitive, ...], planar: bool) -> None:
-        self.config = config
-        self.grid = WavefrontGrid(predictor, config.cell, clearance, planar)
-        self.primitives = primitives
-        self.visited = np.zeros(self.grid.shape, dtype=bool)
-        self.last_distance: float = math.nan  #: wavefront distance (cells) of the chosen node, for logging
-
-    def visit(self, position: np.ndarray) -> None:
-        """The robot stood at ``position``: no goal there from now on."""
-        self.visited[tuple(self.grid.cells(position)[0])] = True
-
-    def first_step(self, plan: Plan, frontiers: np.ndarray) -> MotionPrimitive | None:
-        """The first primitive of the tree path towards the nearest frontier goal, or None
-        when no goal is reachable through known free space (or no node gets closer)."""
-        c = self.config
-        grid = self.grid
-        if len(frontiers) == 0 or plan.num_nodes < 2:
-            return None
-        free = grid.free(plan.node_poses)
-        # Goal cells: many frontier voxels within reach, not where the robot already stood.
-        counts = np.zeros(grid.shape, dtype=np.float64)
-        np.add.at(counts, tuple(grid.cells(frontiers).T), 1.0)
-        k = int(math.ceil(c.reach / c.cell))
-        size = (2 * k + 1, 2 * k + 1, 1 if grid.planar else 2 * k + 1)
-        near = ndimage.uniform_filter(counts, size=size, mode="constant") * np.prod(size)
-        goal = free & (near >= c.min_voxels - 0.5) & ~self.visited
-        if not goal.any():
-            return None
-        dist = wavefront(free, goal)
-        best = grid.nearest_node(plan.node_poses, dist)
-        if best == 0:
-            return None
-        self.last_distance = float(dist[tuple(grid.cells(plan.node_poses[best, :3, 3])[0])])
-        return self.primitives[plan.primitive[branch(plan.parent, best)[0]]]
-
-
 def cluster_frontiers(centres: np.ndarray, voxel_size: float) -> np.ndarray:
     """Connected components of frontier voxels (centres (N, 3)): voxels that touch by a
     face, an edge or a corner (8-connected in the slice, 26 in 3D) share a cluster.
@@ -224,6 +183,20 @@ def cluster_frontiers(centres: np.ndarray, voxel_size: float) -> np.ndarray:
     rank = np.empty(len(sizes), dtype=np.int64)
     rank[np.argsort(-sizes, kind="stable")] = np.arange(len(sizes))
     return rank[of_voxel]
+
+
+@dataclass
+class GoalView:
+    """The global layer's last replan, world frame, for the recording."""
+
+    frontiers: np.ndarray  #: (N, 3) frontier voxel centres
+    labels: np.ndarray  #: (N,) the cluster of each (0 the largest)
+    target: np.ndarray  #: (M, 3) centres of the wavefront cells of the cluster headed for
+    viewpoints: np.ndarray  #: (K, 3) centres of its viewpoint cells (a look-around there sees it)
+
+    @staticmethod
+    def empty() -> "GoalView":
+        return GoalView(np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3)))
 
 
 @dataclass
@@ -280,8 +253,8 @@ class FrontierPlanner:
     ``Plan.best_value`` is the chosen cluster's size (frontier voxels).
     """
 
-    #: the agent's frontier-goal fallback does not apply: it runs as its author describes
-    frontier_fallback = False
+    #: it is the global layer itself, driving on its own (as its author describes it)
+    uses_global_goals = False
 
     def __init__(self, config: FrontierPlannerConfig, tree: PrimitiveTree, max_nodes: int) -> None:
         self.config = config
@@ -301,6 +274,11 @@ class FrontierPlanner:
         self.driven = np.zeros(self.grid.shape, dtype=bool)  #: the cells of the robot's own path
         self._closed = np.zeros(self.grid.shape, dtype=bool)  # cells a stalled drive could not enter
         self._last_position: np.ndarray | None = None
+        #: (cells, reason) of each give-up: frontier cells whose clusters had ``max_tries`` tries
+        self.given_up: list[tuple[int, str]] = []
+        #: the last replan's goal: the target cluster's frontier cells and its viewpoints
+        #: (the cells a look-around sees it from), for the recording
+        self.goal = GoalView.empty()
         # where the robot stood at its last drive replans: a drive that keeps it within two
         # cells of where it was is hemmed in (it cycles between goals, or cannot get out)
         self._recent: deque[np.ndarray] = deque(maxlen=config.progress_steps + 1)
@@ -312,20 +290,23 @@ class FrontierPlanner:
         t_start = time.perf_counter()
         root = np.asarray(T_world_body, dtype=np.float64)
         self.predictor.refresh()
-        self._drove_to(root[:3, 3])
+        if self._last_position is None:
+            self._last_position = root[:3, 3].copy()
+            self.driven[tuple(self.grid.cells(root[:3, 3])[0])] = True
         # Look around on arrival: a full turn in place, then the visit counts as a try.
         if self._turns:
             step = self._turns.pop(0)
             if not self._turns:
                 cell = self.grid.cells(root[:3, 3])[0]
                 self._looked[tuple(cell)] = True
-                self._tried(self._target & self._seen_from(cell))
+                self._tried(self._target & self._seen_from(cell), "looked around at a viewpoint, it stays")
             return self._plan(root[None], np.array([-1]), np.array([-1]), 0, step, self._target_size, t_start)
         # Clusters: connected frontier voxels, large enough, not given up on.
         tsdf = self.predictor.tsdf
         frontiers = tsdf.frontiers(self.predictor.lo, self.predictor.hi)
         labels = cluster_frontiers(frontiers, tsdf.voxel_size)
         cells = self.grid.cells(frontiers)
+        self.goal = GoalView(frontiers, labels, np.zeros((0, 3)), np.zeros((0, 3)))
         if not self._candidates(cells, labels):
             return self._stop(root, "no frontier cluster left", t_start)
         # The wavefront over known free space from the robot, and the tree it drives by.
@@ -381,9 +362,10 @@ class FrontierPlanner:
                 # where the robot has already looked around nearby (it saw what it could).
                 self._target, self._closest, self._no_progress = mask, math.inf, 0
                 if not c.look_around or (self._looked & here.around).any():
-                    self._tried(mask & here.seen)
+                    self._tried(mask & here.seen, "at a viewpoint where the robot has looked around")
                     continue
                 self._target_size = float(size)
+                self._show(mask, goal)
                 self._turns = full_turn(self.primitives)
                 return self._plan(here.root[None], np.array([-1]), np.array([-1]), 0, self._turns.pop(0),
                                   float(size), here.t_start), True
@@ -408,12 +390,14 @@ class FrontierPlanner:
                 # needs a heading it cannot turn to there).  Close those cells.
                 self._close_way_on(here.cell, dist, here.tree)
             if best == 0 or stalled:
-                self._tried(mask)  # unreached: the robot cannot move, or the drive stalled
+                # unreached: the robot cannot move, or the drive stalled
+                self._tried(mask, "the drive to it stalled" if stalled else "no motion gets closer to it")
                 self._closest, self._no_progress = math.inf, 0
                 self._recent.clear()
                 continue
             path = branch(here.parent, best)
             step = self.primitives[here.prim[path[0]]]
+            self._show(mask, goal)
             return self._plan(here.node_poses, here.parent, here.prim, best, step, float(size), here.t_start), True
         return None, int(self.tries.sum()) > tries
 
@@ -428,11 +412,18 @@ class FrontierPlanner:
                 out.append(live)
         return out
 
-    def _drove_to(self, position: np.ndarray) -> None:
-        """The robot stands at ``position``: the cells from the last one here are its path."""
-        last = position if self._last_position is None else self._last_position
-        self.grid.mark_chords(self.driven, last[None], position[None])
-        self._last_position = position.copy()
+    def moved(self, along: np.ndarray) -> None:
+        """The robot went through body poses ``along`` (K, 4, 4), world from body: the cells
+        on the chord of the motion are its path (known free at the wavefront's cell size)."""
+        end = along[-1, :3, 3]
+        last = end if self._last_position is None else self._last_position
+        self.grid.mark_chords(self.driven, last[None], end[None])
+        self._last_position = end.copy()
+
+    def interrupt(self) -> None:
+        """Another planner chose this step (the tree found enough to see): a look-around on
+        arrival still under way is void (the visit is not counted)."""
+        self._turns = []
 
     def _close_way_on(self, cell: np.ndarray, dist: np.ndarray, tree: np.ndarray) -> None:
         """Close the neighbours of ``cell`` closer to the goal along ``dist`` that no tree
@@ -448,8 +439,21 @@ class FrontierPlanner:
             return False
         return max(float(np.linalg.norm(p - self._recent[0])) for p in self._recent) < 2.0 * self.grid.cell
 
-    def _tried(self, mask: np.ndarray) -> None:
+    def _show(self, target: np.ndarray, viewpoints: np.ndarray) -> None:
+        """Keep the cluster headed for and its viewpoints (cell masks) in :attr:`goal`."""
+        centre = (lambda m: self.predictor.lo + (np.argwhere(m) + 0.5) * self.grid.cell)
+        self.goal.target, self.goal.viewpoints = centre(target), centre(viewpoints)
+        if self.grid.planar:
+            self.goal.target[:, 2] = self.goal.viewpoints[:, 2] = self._last_position[2]
+
+    def _tried(self, mask: np.ndarray, reason: str) -> None:
+        """One try at the clusters with voxels in ``mask``'s cells; cells that reach
+        ``max_tries`` are given up on, and the reason is kept (:attr:`given_up`)."""
+        done = self.tries >= self.config.max_tries
         self.tries[mask] += 1
+        newly = mask & ~done & (self.tries >= self.config.max_tries)
+        if newly.any():
+            self.given_up.append((int(newly.sum()), reason))
 
     def _seen_from(self, cell: np.ndarray) -> np.ndarray:
         """The cells a look-around at ``cell`` sees: the part of a cluster a visit there tried."""
@@ -502,9 +506,13 @@ def wavefront(free, goal):
     return dist
 
 
-def build_navigator(config: Config, predictor: MeasurementPredictor, primitives: tuple[MotionPrimitive, ...],
-                    planar: bool) -> FrontierNavigator | None:
-    """The frontier navigator that ``config.frontier`` describes, or None where it is off."""
+def build_global_goals(config: Config, predictor: MeasurementPredictor, primitives: tuple[MotionPrimitive, ...],
+                       planar: bool) -> FrontierPlanner | None:
+    """The global layer (frontier clusters with viewpoints, ``[frontier_planner]``) that the
+    information planners hand over to when their tree finds too little, moving by
+    ``primitives`` under the planners' collision rule; None where ``frontier.enabled`` is off
+    (the paper's planner alone)."""
     if not config.frontier.enabled:
         return None
-    return FrontierNavigator(config.frontier, predictor, config.robot.radius, primitives, planar)
+    tree = PrimitiveTree(config.planner, primitives, predictor, config.robot.radius, planar)
+    return FrontierPlanner(config.frontier_planner, tree, config.planner.max_nodes)

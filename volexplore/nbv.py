@@ -37,7 +37,11 @@ class NBVPlanner:
     """NBVP's receding-horizon random tree of views with the volumetric gain."""
 
     #: the agent's frontier-goal fallback does not apply: it runs as its authors describe
-    frontier_fallback = False
+    uses_global_goals = False  #: it runs as its authors describe it, without the global layer
+
+    def moved(self, along: np.ndarray) -> None:
+        """The robot went through ``along`` (nothing to keep: the next tree is seeded from
+        the executed branch)."""
 
     def __init__(self, config: NBVPlannerConfig, tree: PrimitiveTree, T_body_sensor: np.ndarray, seed: int) -> None:
         self.config = config

@@ -25,7 +25,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .config import PlannerConfig
+from .config import PlannerConfig, mode_default
 from .errors import ConfigError
 from .kernels.prediction import tree_values
 from .predictor import MeasurementPredictor
@@ -68,12 +68,17 @@ class Planner(Protocol):
     Register a new one in :data:`PLANNERS` under its ``[planner] kind``."""
 
     primitives: tuple[MotionPrimitive, ...]
-    #: whether the agent's frontier-goal fallback applies to its plans (the information planners)
-    frontier_fallback: bool
+    #: whether the agent's global layer (frontier clusters with viewpoints) supplies the goal
+    #: when its plans find too little (the information planners)
+    uses_global_goals: bool
 
     def plan(self, T_world_body: np.ndarray) -> Plan:
         """A plan from ``T_world_body``; ``Plan.first_step`` is the motion to execute
         (None: no admissible motion)."""
+        ...
+
+    def moved(self, along: np.ndarray) -> None:
+        """The robot went through body poses ``along`` (K, 4, 4), world from body."""
         ...
 
 
@@ -175,13 +180,18 @@ def branch(parent: np.ndarray, node: int) -> list[int]:
 class TreePlanner:
     """Algorithm 1 with overlap pruning and branch-and-bound."""
 
-    #: the agent's frontier-goal fallback applies (see :class:`volexplore.agent.Agent`)
-    frontier_fallback = True
+    #: the agent's global layer supplies the goal when the tree finds too little
+    #: (see :class:`volexplore.agent.Agent`)
+    uses_global_goals = True
+
+    def moved(self, along: np.ndarray) -> None:
+        """The robot went through ``along`` (the tree is grown afresh at every replan)."""
 
     def __init__(self, config: PlannerConfig, primitives: tuple[MotionPrimitive, ...],
                  predictor: MeasurementPredictor, T_body_sensor: np.ndarray, clearance: float,
                  planar: bool) -> None:
         self.config = config
+        self.info_min = mode_default(config.info_min, "planner.info_min", planar)  #: INFOMIN, nats
         self.tree = PrimitiveTree(config, primitives, predictor, clearance, planar)
         self.primitives = self.tree.primitives
         self.predictor = predictor
@@ -230,7 +240,7 @@ class TreePlanner:
                     gain.append(views.gain)
             values, best, visited = self._evaluate(parent, level, offsets, keys, prior, meas, gain, built)
             best_value = float(values[best]) if best > 0 else 0.0
-            if best_value > c.info_min or horizon >= c.max_horizon or not len(open_nodes) \
+            if best_value > self.info_min or horizon >= c.max_horizon or not len(open_nodes) \
                     or len(poses) >= c.max_nodes:
                 break
             horizon += 1  # Algorithm 1, line 16: look one primitive further

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Config, SensorConfig
+from .config import Config, SensorConfig, mode_default
 from .errors import InputError
 from .kernels import prediction as P
 from .kernels.integration import PINHOLE
@@ -181,4 +181,6 @@ def build_predictor(config: Config, tsdf: GaussianTSDF, sensor: Sensor,
     """The predictor that ``config`` describes, over ``tsdf``, for a reduced copy of the
     mapping ``sensor``, within the exploration ``bounds`` (lo (3,), hi (3,), world frame)."""
     return MeasurementPredictor(tsdf, planning_sensor(sensor, planning_scale(config.sensor, sensor)),
-                                config.planner.sigma0, bounds, strict_clearance=config.planner.strict_clearance)
+                                config.planner.sigma0, bounds,
+                                strict_clearance=mode_default(config.planner.strict_clearance, "planner.strict_clearance",
+                                                              planar=isinstance(sensor, RowSensor)))

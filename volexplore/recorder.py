@@ -22,7 +22,10 @@ Entity paths::
     world/map/mesh           map surface (Mesh3D)
     world/map/tsdf_points    TSDF voxel centres coloured by log10 variance (Points3D)
                              + their variances (AnyValues ``variance``)
-    world/map/frontiers      frontier points (Points3D)
+    world/map/frontiers      frontier points coloured by cluster (Points3D; ``cluster`` AnyValues)
+    world/goal/target        the global layer's target cluster, wavefront cell centres (Points3D)
+    world/goal/viewpoints    its viewpoints: cells a look-around there sees it from (Points3D);
+                             both empty on steps the tree chose
     world/plan/tree          planner tree edges (LineStrips3D, thin white)
     world/plan/path          chosen path (LineStrips3D, thick)
     map/mean, map/variance   2D map images (Image, RGB uint8, +y up)
@@ -92,6 +95,11 @@ FREE_VARIANCE_RGB = np.array([255, 255, 255], np.uint8)
 SCENE_RGB = [170, 170, 170]
 MAP_MESH_RGB = [120, 170, 230]
 ROBOT_RGB = [40, 200, 60]
+
+
+#: Colours of frontier clusters (cluster k gets colour k mod 8), orange first (the largest).
+CLUSTER_COLORS = np.array([[255, 160, 0], [0, 150, 255], [230, 50, 200], [120, 200, 0], [255, 230, 0],
+                           [0, 210, 190], [150, 90, 255], [200, 110, 60]], dtype=np.uint8)
 
 
 def _lut(anchors: list[tuple[int, int, int]], n: int = 256) -> np.ndarray:
@@ -570,12 +578,29 @@ class Recorder:
                       rr.Points3D(p, colors=colors, radii=rr.Radius.ui_points(2.0)),
                       rr.AnyValues(variance=var.astype(np.float32)))
 
-    def log_frontiers(self, points: Any) -> None:
-        """Frontier points ``(N, 3)`` at ``world/map/frontiers``."""
+    def log_frontiers(self, points: Any, clusters: Any = None) -> None:
+        """Frontier points ``(N, 3)`` at ``world/map/frontiers``, coloured by their cluster
+        ``(N,)`` (0 the largest; None: one colour)."""
         p = _points(points, "frontier points")
+        labels = np.zeros(len(p), dtype=np.int64) if clusters is None else np.asarray(clusters, dtype=np.int64)
+        if labels.shape != (len(p),):
+            raise InputError(f"frontier clusters must have shape ({len(p)},), got {labels.shape}")
         if not self._active():
             return
-        self._rec.log("world/map/frontiers", rr.Points3D(p, colors=[[255, 160, 0]], radii=rr.Radius.ui_points(3.0)))
+        colors = CLUSTER_COLORS[labels % len(CLUSTER_COLORS)] if len(p) else np.zeros((0, 3), np.uint8)
+        self._rec.log("world/map/frontiers", rr.Points3D(p, colors=colors, radii=rr.Radius.ui_points(3.0)),
+                      rr.AnyValues(cluster=labels.astype(np.int32)))
+
+    def log_goal(self, target: Any, viewpoints: Any) -> None:
+        """The global layer's goal: its target cluster's cell centres ``(M, 3)`` at
+        ``world/goal/target`` and its viewpoints ``(K, 3)`` at ``world/goal/viewpoints``
+        (empty arrays: the tree chose this step)."""
+        t = _points(target, "goal target")
+        v = _points(viewpoints, "goal viewpoints")
+        if not self._active():
+            return
+        self._rec.log("world/goal/target", rr.Points3D(t, colors=[[255, 60, 60]], radii=rr.Radius.ui_points(5.0)))
+        self._rec.log("world/goal/viewpoints", rr.Points3D(v, colors=[[40, 200, 60]], radii=rr.Radius.ui_points(4.0)))
 
     def log_plan(self, tree_segments: Any, chosen_path: Any) -> None:
         """Planner tree edges ``(S, 2, 3)`` (at most 5000 drawn) at ``world/plan/tree`` and the

@@ -66,6 +66,10 @@ class MapSnapshot:
     mean_limit: float | None = None
     log10_variance_range: tuple[float, float] | None = None
     robot_xy: tuple[float, float] | None = None
+    frontiers: np.ndarray | None = None  #: (N, 3) frontier points logged with the map
+    frontier_colors: np.ndarray | None = None  #: (N, 3) uint8, by cluster
+    target: np.ndarray | None = None  #: (M, 3) the global layer's target cluster at this step
+    viewpoints: np.ndarray | None = None  #: (K, 3) its viewpoints
 
 
 @dataclass
@@ -184,7 +188,8 @@ def _stream_chunks(path: Path):
         except Exception:  # noqa: BLE001 - no footer: the writer did not close the file
             complete = False
         stream = reader.stream(store=entry).filter(
-            content=["/metrics/**", "/map/**", "/world/robot", "/world/map/tsdf_points", "/__properties/**"])
+            content=["/metrics/**", "/map/**", "/world/robot", "/world/map/tsdf_points", "/world/map/frontiers",
+                     "/world/goal/**", "/__properties/**"])
         chunks = []
         try:
             for chunk in stream:
@@ -194,6 +199,19 @@ def _stream_chunks(path: Path):
                 raise VolexploreError(f"cannot read recording {str(path)!r}: {exc}") from None
             complete = False
     return entry, chunks, complete
+
+
+def _rgb(packed: np.ndarray, n: int) -> np.ndarray:
+    """(n, 3) uint8 colours from Rerun's packed RGBA (one colour repeats for all)."""
+    c = packed.astype(np.uint32)
+    colors = np.stack([(c >> 24) & 255, (c >> 16) & 255, (c >> 8) & 255], axis=1).astype(np.uint8)
+    return np.repeat(colors, n, axis=0) if len(colors) == 1 and n > 1 else colors
+
+
+def _latest(parts: dict[int, tuple[np.ndarray, np.ndarray | None]], step: int) -> tuple:
+    """The entry logged last at or before ``step``, (None, None) if none."""
+    before = [s for s in parts if s <= step]
+    return parts[max(before)] if before else (None, None)
 
 
 def read_recording(path: str | Path) -> Recording:
@@ -215,6 +233,9 @@ def read_recording(path: str | Path) -> Recording:
     points: PointSnapshot | None = None
     config: dict | None = None
     two_d: bool | None = None
+    # step -> (positions, colors): frontier points (map rate), the goal's target and viewpoints
+    goal_parts: dict[str, dict[int, tuple[np.ndarray, np.ndarray | None]]] = {
+        "frontiers": {}, "target": {}, "viewpoints": {}}
 
     for chunk in chunks:
         ent = chunk.entity_path
@@ -261,14 +282,22 @@ def read_recording(path: str | Path) -> Recording:
                 continue
             colors = None
             if "Points3D:colors" in names and (c := _row_numeric(rb.column("Points3D:colors"), i)) is not None:
-                c = c.astype(np.uint32)
-                colors = np.stack([(c >> 24) & 255, (c >> 16) & 255, (c >> 8) & 255], axis=1).astype(np.uint8)
-                if len(colors) == 1 and len(pos) > 1:
-                    colors = np.repeat(colors, len(pos), axis=0)
+                colors = _rgb(c, len(pos) // 3)
             var = None
             if "variance" in names and (v := _row_numeric(rb.column("variance"), i)) is not None and len(v) == len(pos):
                 var = v.astype(np.float64)
             points = PointSnapshot(step, float(times[i]), pos.reshape(-1, 3).astype(np.float64), colors, var)
+        elif ent in ("/world/map/frontiers", "/world/goal/target", "/world/goal/viewpoints") \
+                and "Points3D:positions" in names:
+            kind = ent.rsplit("/", 1)[1]
+            for i in range(rb.num_rows):
+                pos = _row_numeric(rb.column("Points3D:positions"), i)
+                if pos is None or np.isnan(steps[i]):
+                    continue
+                colors = None
+                if "Points3D:colors" in names and (c := _row_numeric(rb.column("Points3D:colors"), i)) is not None:
+                    colors = _rgb(c, len(pos) // 3)
+                goal_parts[kind][int(steps[i])] = (pos.reshape(-1, 3).astype(np.float64), colors)
         elif ent == "/__properties/config":
             text = _json_property(rb, "json")
             if text is not None:
@@ -307,12 +336,15 @@ def read_recording(path: str | Path) -> Recording:
         vr = info.get("log10_variance_range")
         ml = info.get("mean_limit")
         rxy = info.get("robot_xy")
+        at = {kind: _latest(parts, step) for kind, parts in goal_parts.items()}
         snapshots.append(MapSnapshot(
             step=step, sim_time=t, mean_rgb=mean_img, variance_rgb=images["variance"][step][1],
             extent=None if ext is None or len(ext) != 4 else tuple(float(x) for x in ext),
             mean_limit=None if ml is None else float(ml[0]),
             log10_variance_range=None if vr is None or len(vr) != 2 else (float(vr[0]), float(vr[1])),
-            robot_xy=None if rxy is None or len(rxy) != 2 else (float(rxy[0]), float(rxy[1]))))
+            robot_xy=None if rxy is None or len(rxy) != 2 else (float(rxy[0]), float(rxy[1])),
+            frontiers=at["frontiers"][0], frontier_colors=at["frontiers"][1], target=at["target"][0],
+            viewpoints=at["viewpoints"][0]))
 
     return Recording(path=path, application_id=entry.application_id, recording_id=entry.recording_id,
                      config=config if config is not None else {}, metrics=metrics, two_d=two_d,
@@ -570,6 +602,15 @@ def _snapshots(rec: Recording, out: Path) -> None:
                 ax.set_yticks([])
             if s.robot_xy is not None and ext:
                 ax.plot(*s.robot_xy, "o", color="#28c83c", markersize=7, markeredgecolor="k")
+        if ext:  # the global layer on the mean panel: clusters, the goal and its viewpoints
+            if s.frontiers is not None and len(s.frontiers):
+                ax_m.scatter(s.frontiers[:, 0], s.frontiers[:, 1], s=2, linewidths=0,
+                             c=s.frontier_colors / 255.0 if s.frontier_colors is not None else "orange")
+            if s.target is not None and len(s.target):
+                ax_m.scatter(s.target[:, 0], s.target[:, 1], s=14, marker="x", color="#ff3c3c", linewidths=1)
+            if s.viewpoints is not None and len(s.viewpoints):
+                ax_m.scatter(s.viewpoints[:, 0], s.viewpoints[:, 1], s=10, marker="s", color="#28c83c",
+                             edgecolors="k", linewidths=0.3)
         if s.mean_limit is not None:
             sm = plt.cm.ScalarMappable(Normalize(-s.mean_limit, s.mean_limit), mean_cmap)
             fig.colorbar(sm, ax=ax_m, fraction=0.046, pad=0.02, label="SDF mean [m]")
@@ -577,7 +618,9 @@ def _snapshots(rec: Recording, out: Path) -> None:
             sm = plt.cm.ScalarMappable(Normalize(*s.log10_variance_range), var_cmap)
             fig.colorbar(sm, ax=ax_v, fraction=0.046, pad=0.02, label=r"$\log_{10}\sigma^2$ [m$^2$]")
     fig.suptitle("Map snapshots: SDF mean (red: behind surface, blue: free side) and variance "
-                 "(darker = smaller); grey = unknown, white = seen free; green dot = robot", fontsize=11)
+                 "(darker = smaller); grey = unknown, white = seen free; green dot = robot;\n"
+                 "dots on the mean: frontier clusters (one colour each), red x: the global goal's cluster, "
+                 "green squares: its viewpoints", fontsize=11)
     fig.savefig(out, dpi=100)
     plt.close(fig)
 

@@ -27,10 +27,24 @@ PAPER_TIMES = {"circles": None, "hallway": 391.0, "intel": 1478.0}
 PAPER_SIGMA0 = 0.001
 
 
+#: The reproduction's own settings over each environment's ``explore.toml``: the paper's
+#: planner alone (no global layer, so that the reproduction shows what the paper's method
+#: does by itself, and it ends at its budget), and step budgets that reach past the paper's
+#: last snapshots; circles and hallway drive forward only, as in the paper's figures (the
+#: Intel map needs reversing to back out of the tight spots it drives into).
+REPRODUCTION = {
+    "circles": {"motion": {"speeds": [0.0, 0.5]}, "explore": {"max_steps": 400}},
+    "hallway": {"motion": {"speeds": [0.0, 0.5]}, "explore": {"max_steps": 500}},
+    "intel": {"explore": {"max_steps": 3500}},
+}
+
+
 def environment_config(name: str, paper: bool = False) -> Config:
-    """The run configuration of one environment: its ``scenes/NAME/explore.toml``."""
+    """The run configuration of one environment: its ``scenes/NAME/explore.toml`` and the
+    reproduction's settings (:data:`REPRODUCTION`)."""
     path = SCENES_DIR / name / "explore.toml"
     config = load_config(path) if path.is_file() else Config()
+    config = config_from_dict({"frontier": {"enabled": False}, **REPRODUCTION.get(name, {})}, base=config)
     return config_from_dict({"planner": {"sigma0": PAPER_SIGMA0}}, base=config) if paper else config
 
 

@@ -26,6 +26,7 @@ from .coverage import ObservableSet
 from .errors import VolexploreError
 from .evaluation import reconstruction_quality
 from .explorer import Explorer, StepRecord
+from .frontier import cluster_frontiers
 from .planner import Plan
 from .recorder import Recorder
 from .scene import BUILTIN_SCENES, SCENES_DIR, Scene
@@ -118,11 +119,11 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
         max_range=config.sensor.max_range, voxel_size=config.map.voxel_size, bounds=explorer.bounds,
         seed=config.seed)
     explorer.coverage = observable
-    run_info = {"scene": scene_label, "mode": "2d" if explorer.planar else "3d", "config": config.to_dict(),
+    run_info = {"scene": scene_label, "mode": "2d" if explorer.planar else "3d", "config": explorer.config.to_dict(),
                 "start": explorer.T_world_body.tolist(), "bounds": [b.tolist() for b in bounds],
                 "bounds_from": bounds_from}
     recorder = Recorder(record, config=run_info, two_d=explorer.planar) if record else None
-    bar = Progress(config.explore.max_steps, progress)
+    bar = Progress(explorer.max_steps, progress)
     trajectory: list[np.ndarray] = []
     quality: list[dict] = []  # 3D: reconstruction quality at the map rate (evaluation only)
 
@@ -139,11 +140,14 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
         if recorder:
             recorder.log_scene(np.asarray(scene.mesh.vertices), np.asarray(scene.mesh.triangles))
 
+        given_up_logged = [0]
+
         def on_step(rec: StepRecord, plan: Plan | None, depth: np.ndarray) -> None:
             trajectory.append(rec.T_world_body[:3, 3].copy())
             bar.update(rec)
             if recorder:
                 _log_step(recorder, explorer, rec, plan, depth, np.array(trajectory))
+                _log_goal(recorder, explorer, rec, given_up_logged)
             if rec.step % config.explore.map_log_every == 0:
                 evaluate(rec.step)
 
@@ -249,7 +253,23 @@ def _log_map(recorder: Recorder, explorer: Explorer, step: int) -> None:
         mesh = tsdf.extract_mesh()
         centres, _, var, _ = tsdf.voxels(VoxelState.TSDF)
         recorder.log_map_3d(np.asarray(mesh.vertices), np.asarray(mesh.triangles), centres, var)
-    recorder.log_frontiers(tsdf.frontiers(lo, hi))
+    frontiers = tsdf.frontiers(lo, hi)
+    recorder.log_frontiers(frontiers, cluster_frontiers(frontiers, tsdf.voxel_size))
+
+
+def _log_goal(recorder: Recorder, explorer: Explorer, rec: StepRecord, given_up_logged: list[int]) -> None:
+    """The global layer's goal on the steps it chose (empty on the tree's), and each
+    give-up on a cluster with its reason."""
+    goals = explorer.agent.global_goals
+    if goals is None:
+        return
+    if rec.frontier_step:
+        recorder.log_goal(goals.goal.target, goals.goal.viewpoints)
+    else:
+        recorder.log_goal(np.zeros((0, 3)), np.zeros((0, 3)))
+    for cells, reason in goals.given_up[given_up_logged[0]:]:
+        recorder.log_text(f"global layer: gave up on {cells} frontier cells ({reason})")
+    given_up_logged[0] = len(goals.given_up)
 
 
 def _log_step(recorder: Recorder, explorer: Explorer, rec: StepRecord, plan: Plan | None, depth: np.ndarray,

@@ -18,7 +18,7 @@ from typing import Union
 
 import numpy as np
 
-from .config import KINECT_NOISE_COEFF, NOISE_MODELS, SensorConfig
+from .config import KINECT_NOISE_COEFF, NOISE_MODELS, SensorConfig, mode_default
 from .errors import InputError, check_number
 
 
@@ -208,9 +208,11 @@ def check_depth(depth: np.ndarray, sensor: Sensor, name: str = "depth") -> np.nd
 def build_sensor(config: SensorConfig, planar: bool) -> PinholeCamera | RowSensor:
     """The mapping sensor that ``config`` describes (``kind = "auto"``: the row sensor for a
     planar run, the camera otherwise)."""
-    if config.kind == "row" or (config.kind == "auto" and planar):
-        return RowSensor(config.num_rays, config.hfov_deg, config.min_range, config.max_range, config.noise_coeff,
+    row = config.kind == "row" or (config.kind == "auto" and planar)
+    min_range = mode_default(config.min_range, "sensor.min_range", planar=row)
+    if row:
+        return RowSensor(config.num_rays, config.hfov_deg, min_range, config.max_range, config.noise_coeff,
                          config.noise_model)
     return PinholeCamera.from_fov(config.width, config.height, config.hfov_deg, config.vfov_deg,
-                                  min_range=config.min_range, max_range=config.max_range,
+                                  min_range=min_range, max_range=config.max_range,
                                   noise_coeff=config.noise_coeff, noise_model=config.noise_model)

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .config import Config
+from .config import Config, mode_default
 from .errors import VolexploreError
 from .scene import Scene
 from .se3 import pose_from_xyz_yaw
@@ -72,7 +72,8 @@ class World:
             # Prefer a start from which the walls are beyond the sensor's minimum range
             # (else the first readings are all "too close" and nothing is known free).
             try:
-                return scene.free_start(max(clearance, config.sensor.min_range + config.map.voxel_size), bounds)
+                min_range = mode_default(config.sensor.min_range, "sensor.min_range", self.planar)
+                return scene.free_start(max(clearance, min_range + config.map.voxel_size), bounds)
             except VolexploreError:
                 return scene.free_start(clearance, bounds)
         vals = [float(v) for v in start]

@@ -84,7 +84,7 @@ def associate(kind, params, img, u, v, xc, zc, noise_coeff, depth_jump):
         t1 = math.tan(params[0] + (c0 + 1) * params[1])
         fu = min(max((xc / zc - t0) / (t1 - t0), 0.0), 1.0)
     # The neighbours, unrolled: (r0, c0), (r0, c0 + 1), then the row below (camera only).
-    quadratic = params[6] if kind == PINHOLE else params[3]
+    quadratic = quadratic_noise(kind, params)
     acc = (0.0, 0.0, 0.0, np.inf, -np.inf, -1.0, 0.0, False)
     acc = _neighbour(acc, img[r0, c0], (1.0 - fu) * (1.0 - fv), noise_coeff, quadratic)
     acc = _neighbour(acc, img[r0, c0 + 1], fu * (1.0 - fv), noise_coeff, quadratic)
@@ -98,6 +98,18 @@ def associate(kind, params, img, u, v, xc, zc, noise_coeff, depth_jump):
         lam = noise_std(best_d, noise_coeff, quadratic)
         return MEASURED, best_d, lam * lam
     return MEASURED, zsum / wsum, wl2 / (wsum * wsum)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def focal(kind, params):
+    """Pixels per unit of the image plane: ``fx`` of a camera, ``1 / dtheta`` of a row sensor."""
+    return params[0] if kind == PINHOLE else 1.0 / params[1]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def quadratic_noise(kind, params):
+    """The last entry of ``params``: 1 for the depth noise of eq. (23), 0 for a constant one."""
+    return params[6] if kind == PINHOLE else params[3]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -165,7 +177,7 @@ def incidence_factors(kind, params, depth2d, voxel_size, floor, noise_coeff):
     h, w = depth2d.shape
     out = np.ones((h, w), dtype=np.float32)
     normals = np.zeros((h, w, 3), dtype=np.float32)
-    f = params[0] if kind == PINHOLE else 1.0 / params[1]  # pixels per unit of the image plane
+    f = focal(kind, params)
     for r in prange(h):
         _incidence_row(kind, params, depth2d, r, f, voxel_size, floor, noise_coeff, out, normals)
     return out, normals
@@ -253,7 +265,7 @@ def surface_normal(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coef
     # A surface with incidence factor c changes z-depth by at most z / (c f) per pixel;
     # more than that (at the floor, plus three noise deviations of a difference) is a jump.
     slope = z0 / (max(floor, 0.05) * f)
-    noise = 4.25 * noise_std(z0, noise_coeff, params[6] if kind == PINHOLE else params[3])
+    noise = 4.25 * noise_std(z0, noise_coeff, quadratic_noise(kind, params))
     ux, uy, uz, ok_u = _tangent(kind, params, depth2d, r, c, 0, 1, k, x0, y0, z0, slope, noise)
     if not ok_u:
         return 1.0, 0.0, 0.0, 0.0
@@ -293,8 +305,8 @@ def foot_seen_free(kind, params, depth2d, normals, u, v, xc, yc, zc, dk, c, voxe
     if not ok:
         return False
     d = depth2d[int(vf + 0.5) if kind == PINHOLE else 0, int(uf + 0.5)]
-    f = params[0] if kind == PINHOLE else 1.0 / params[1]
-    quadratic = params[6] if kind == PINHOLE else params[3]
+    f = focal(kind, params)
+    quadratic = quadratic_noise(kind, params)
     return d - fz > FOOT_TOLERANCE * voxel_size + fz / (c * f) + 3.0 * noise_std(fz, noise_coeff, quadratic)  # NaN: False
 
 

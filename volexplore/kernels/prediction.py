@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .integration import (MEASURED, PINHOLE, associate, box_footprint, foot_seen_free, incidence_at, project,
+from .integration import (MEASURED, PINHOLE, associate, box_footprint, focal, foot_seen_free, incidence_at, project,
                           surface_normal, tapered)
 from .voxels import SEEN_FREE, TSDF, UNKNOWN, block_shift, in_bounds, lookup, voxel_key
 
@@ -220,7 +220,7 @@ def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res
     for j in range(n_rays):
         if corrected:  # else the map keeps eq. (7) as printed (factor 1)
             factors[v, j], normals[v, j, 0], normals[v, j, 1], normals[v, j, 2] = surface_normal(
-                kind, params, img, j // img_w, j % img_w, params[0] if kind == PINHOLE else 1.0 / params[1], vs,
+                kind, params, img, j // img_w, j % img_w, focal(kind, params), vs,
                 incidence_floor, 0.0)  # noise-free
     for j in range(n_rays):
         d = depth[v, j]
