@@ -39,6 +39,8 @@ def test_every_configured_kind_is_registered():
     ({"nbv_planner": {"initial_iterations": 50, "cutoff_iterations": 10}}, "nbv_planner: need 1 <= initial_iterations"),
     ({"nbv_planner": {"gain_stride": 0}}, "nbv_planner.gain_stride must be >= 1"),
     ({"nbv_planner": {"lambda": 0.5}}, "unknown key(s) in nbv_planner: lambda"),
+    ({"frontier": {"order": "shortest"}}, "frontier.order must be one of nearest, tour, got 'shortest'"),
+    ({"frontier": {"stall_steps": 0}}, "frontier.stall_steps must be >= 1"),
 ])
 def test_config_errors_name_the_key(table, message):
     with pytest.raises(ConfigError) as err:

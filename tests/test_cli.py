@@ -142,3 +142,23 @@ def test_the_default_step_budget_scales_with_the_bounds():
     office = (np.array([36.0, 17.0, 0.0]), np.array([48.9, 27.05, 2.5]))  # 324 m^3
     assert step_budget(ExploreConfig(), office, planar=False) == 406  # ceil(1.25 steps per m^3)
     assert step_budget(ExploreConfig(max_steps=7), box, planar=True) == 7
+
+
+def test_the_building_is_the_office_mesh_without_bounds():
+    """``volexplore explore building`` (issue 11): the whole Willow Garage mesh, the office's
+    robot and camera, no bounds, so the mesh's bounding box is explored and the step budget
+    scales with it."""
+    from volexplore.explorer import step_budget
+    from volexplore.runner import scene_config
+    from volexplore.scene import Scene
+    from volexplore.world import World, exploration_bounds
+
+    building, office = scene_config("building", None), scene_config("office", None)
+    assert building.explore.bounds_min is None and building.explore.bounds_max is None
+    as_dict = building.to_dict()
+    as_dict["explore"].update(bounds_min=office.explore.bounds_min, bounds_max=office.explore.bounds_max)
+    assert as_dict == office.to_dict()  # nothing else differs
+    world = World(Scene.load("building"), building.seed)
+    (lo, hi), source = exploration_bounds(building, world)
+    assert source == "scene" and np.all(hi - lo > [58.0, 48.0, 2.8])  # about 58 x 48 m of one floor
+    assert step_budget(building.explore, (lo, hi), planar=False) > 10000

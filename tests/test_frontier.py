@@ -21,6 +21,31 @@ def test_wavefront_is_the_breadth_first_distance_through_free_cells():
     assert np.isinf(dist[2, 0, 0])  # a wall cell is never reached
 
 
+def test_the_drive_prefers_a_node_nearer_the_goal_to_a_turn_that_faces_it():
+    """``WavefrontGrid.nearest_node``: the heading only orders equally near nodes.  A turn
+    in place that faces the goal must not beat a node one cell nearer that faces away (a
+    robot that reversed into a spot turned to face a way it could not drive, and back,
+    for 900 steps on Intel seed 2)."""
+    from volexplore.frontier import WavefrontGrid
+
+    tsdf = vx.GaussianTSDF(0.05, trunc_pos=0.3, slice_height=0.5)
+    bounds = (np.array([0.0, 0.0, 0.0]), np.array([4.0, 4.0, 1.0]))
+    pred = MeasurementPredictor(tsdf, vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
+    grid = WavefrontGrid(pred, 0.2, 0.2, planar=True)
+    goal = np.zeros(grid.shape, dtype=bool)
+    goal[18, 10, 0] = True  # at x = 3.7 m, y = 2.1 m
+    dist = wavefront(np.ones(grid.shape, dtype=bool), goal)
+    root = pose_from_xyz_yaw(1.1, 2.1, 0.5, np.pi / 2)  # cell (5, 10), facing +y
+    turned = pose_from_xyz_yaw(1.1, 2.1, 0.5, 0.0)  # the same cell, facing the goal
+    nearer = pose_from_xyz_yaw(1.3, 2.1, 0.5, np.pi)  # one cell nearer, facing away
+    poses = np.stack([root, turned, nearer])
+    assert dist[5, 10, 0] == 13 and dist[6, 10, 0] == 12
+    assert grid.nearest_node(poses, dist, leave_root=True) == 2
+    # Equally near: the one facing the goal.
+    level = pose_from_xyz_yaw(1.1, 2.1, 0.5, np.pi)
+    assert grid.nearest_node(np.stack([root, level, turned]), dist, leave_root=True) == 2
+
+
 def test_global_layer_turns_the_robot_towards_the_frontier_behind_it():
     """Free space ahead (+x) ends 2 m out in unseen space; the robot faces away (-x) and
     its short tree cannot see the frontier: the global layer's step turns it, its goal is
@@ -98,3 +123,39 @@ def test_agent_calls_a_map_that_stopped_growing_stalled():
     assert agent.stalled()
     agent.seen_cells = agent.seen_cells[: f.stall_steps]  # too short to tell
     assert not agent.stalled()
+
+def test_open_tour_visits_the_far_side_first_when_that_is_shorter():
+    """The global tour (issue 11, after FUEL): the robot at 0 on a line, clusters at -2, +1,
+    +5, +6.  Nearest first goes +1, -2, +5, +6 (1 + 3 + 7 + 1 = 12); the tour goes -2 first
+    (2 + 3 + 4 + 1 = 10).  On random symmetric costs it is never longer than the
+    nearest-neighbour tour and is the brute-force optimum on most small instances."""
+    import itertools
+
+    from volexplore.frontier import open_tour
+
+    x = np.array([0.0, -2.0, 1.0, 5.0, 6.0])
+    cost = np.abs(x[:, None] - x[None, :])
+    assert open_tour(cost) == [1, 2, 3, 4]
+
+    def length(order, c):
+        stops = [0] + list(order)
+        return sum(c[a, b] for a, b in zip(stops, stops[1:]))
+
+    rng = np.random.default_rng(0)
+    optimal = 0
+    for _ in range(200):
+        n = int(rng.integers(2, 7))
+        pts = rng.uniform(0, 10, size=(n + 1, 2))
+        c = np.linalg.norm(pts[:, None] - pts[None, :], axis=-1)
+        c[0, 1:] += rng.uniform(0, 3, size=n)  # the first leg's turn: asymmetric
+        order = open_tour(c)
+        assert sorted(order) == list(range(1, n + 1))
+        nn, left = [0], set(range(1, n + 1))
+        while left:
+            k = min(left, key=lambda j: (c[nn[-1], j], j))
+            nn.append(k)
+            left.remove(k)
+        assert length(order, c) <= length(nn[1:], c) + 1e-9
+        best = min(length(p, c) for p in itertools.permutations(range(1, n + 1)))
+        optimal += abs(length(order, c) - best) < 1e-9
+    assert optimal >= 180

@@ -177,24 +177,27 @@ def test_map_snapshots_and_poses(run2d):
 
 def test_frontier_clusters_and_the_global_goal_round_trip(tmp_path):
     """The frontier points keep their cluster colours, and each map snapshot carries the
-    global layer's goal (target cluster and viewpoints) logged last at or before its step:
+    global layer's goal (target cluster, viewpoints, tour) logged last at or before its step:
     the report draws them on the snapshot."""
     from volexplore.recorder import CLUSTER_COLORS
     path = tmp_path / "goal.rrd"
     frontiers = np.array([[0.0, 0.0, 0.5], [1.0, 0.0, 0.5], [2.0, 1.0, 0.5]])
+    tour = np.array([[0.0, 0.0, 0.5], [0.5, 0.5, 0.5], [3.0, 2.0, 0.5]])  # the robot, two stops
     with Recorder(path, config={}, two_d=True) as rec:
         for k in range(3):
             rec.log_step(k, float(k), metrics={"entropy": 1.0})
             if k == 1:  # the global layer chose step 1 (the tree chose 0 and 2: empty goals)
-                rec.log_goal(frontiers[:2], np.array([[0.5, 0.5, 0.5]]))
+                rec.log_goal(frontiers[:2], np.array([[0.5, 0.5, 0.5]]), tour)
             else:
-                rec.log_goal(np.zeros((0, 3)), np.zeros((0, 3)))
+                rec.log_goal(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
             rec.log_map_2d(*random_map(np.random.default_rng(k), k), EXTENT)
             rec.log_frontiers(frontiers, np.array([0, 0, 9]))
     snaps = read_recording(path).snapshots
     assert [len(s.viewpoints) for s in snaps] == [0, 1, 0]
     np.testing.assert_allclose(snaps[1].target, frontiers[:2])
     np.testing.assert_allclose(snaps[1].viewpoints, [[0.5, 0.5, 0.5]])
+    np.testing.assert_allclose(snaps[1].tour, tour)
+    assert [len(s.tour) for s in snaps] == [0, 3, 0]
     np.testing.assert_array_equal(snaps[1].frontier_colors, CLUSTER_COLORS[[0, 0, 1]])
     with pytest.raises(InputError, match="frontier clusters"):
         with Recorder(tmp_path / "bad.rrd", config={}, two_d=True) as rec:

@@ -230,7 +230,7 @@ def test_load_unknown_extension(tmp_path: Path) -> None:
 
 
 def test_load_unknown_builtin() -> None:
-    with pytest.raises(SceneError, match="unknown scene 'atlantis'.*intel, office, circles, hallway"):
+    with pytest.raises(SceneError, match="unknown scene 'atlantis'.*intel, office, building, circles, hallway"):
         Scene.load("atlantis")
 
 
@@ -438,9 +438,10 @@ def test_distance_and_occupied_3d(plane_scene: Scene) -> None:
 
 
 def test_builtin_names() -> None:
-    assert BUILTIN_SCENES == ("intel", "office", "circles", "hallway", "furnished")
+    assert BUILTIN_SCENES == ("intel", "office", "building", "circles", "hallway", "furnished")
     assert (SCENES_DIR / "intel" / "intel.yaml").is_file()
     assert (SCENES_DIR / "office" / "willowgarage.ply").is_file()
+    assert (SCENES_DIR / "building" / "explore.toml").is_file()
 
 
 def test_builtin_intel() -> None:

@@ -159,6 +159,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .scene import BUILTIN_SCENES
     from .sequence_cli import add_sequence_arguments
 
     parser = argparse.ArgumentParser(prog="volexplore", description=__doc__)
@@ -166,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("map", help="map a scene along a scripted trajectory and print the accuracy, "
                                    "or fuse a posed depth sequence (a folder)")
-    p.add_argument("scene", help="builtin name (office, intel, circles, hallway), mesh file or ROS map .yaml; "
+    p.add_argument("scene", help=f"builtin name ({', '.join(BUILTIN_SCENES)}), mesh file or ROS map .yaml; "
                                  "or a sequence folder (Open3D's depth/*.png + .log, or TUM RGB-D)")
     p.add_argument("--views", type=int, default=24, help="number of depth views (default 24)")
     p.add_argument("--seed", type=int, default=None, help="noise seed (default: the config's, 0)")
@@ -178,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_map)
 
     p = sub.add_parser("explore", help="explore a scene autonomously, recording the run to .rrd")
-    p.add_argument("scene", help="builtin name (office, intel, circles, hallway), mesh file (3D) or ROS map .yaml (2D)")
+    p.add_argument("scene", help=f"builtin name ({', '.join(BUILTIN_SCENES)}), mesh file (3D) or ROS map .yaml (2D)")
     p.add_argument("--steps", type=int, default=None, help="planning step budget")
     p.add_argument("--seed", type=int, default=None, help="seed of the sensor noise (default: the config's, 0)")
     p.add_argument("--config", type=Path, default=None, help="TOML configuration (unknown keys are errors)")

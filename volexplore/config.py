@@ -188,6 +188,10 @@ class ExploreConfig:
                 raise ConfigError(f"explore.{name} must be [x, y, z], got {value!r}")
 
 
+#: the global layer's goal choices (``frontier.order``)
+FRONTIER_ORDERS = ("nearest", "tour")
+
+
 @dataclass
 class FrontierConfig:
     """The global layer of the information planners (see :mod:`volexplore.frontier`): when
@@ -198,12 +202,17 @@ class FrontierConfig:
     enabled: bool = True  #: the global layer on; off: the paper's planner alone (``volexplore reproduce``)
     stall_steps: int = 10  #: the robot is stalled when over this many steps ...
     stall_gain: float = 0.002  #: ... the seen cells grew by less than this fraction
+    #: which cluster is the goal: "nearest" by path length, or "tour": the first of the
+    #: shortest open tour through every cluster's viewpoints (after FUEL)
+    order: str = "nearest"
 
     def __post_init__(self) -> None:
         if self.stall_steps < 1:
             raise ConfigError(f"frontier.stall_steps must be >= 1, got {self.stall_steps}")
         if not self.stall_gain >= 0:
             raise ConfigError(f"frontier.stall_gain must be >= 0, got {self.stall_gain!r}")
+        if self.order not in FRONTIER_ORDERS:
+            raise ConfigError(f"frontier.order must be one of {', '.join(FRONTIER_ORDERS)}, got {self.order!r}")
 
 
 @dataclass

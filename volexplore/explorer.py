@@ -2,7 +2,7 @@
 
 It composes the three parts of a run: the world (:mod:`volexplore.world`: the scene
 renders depth and places the start), the agent (:mod:`volexplore.agent`: map, predictor,
-planner, frontier goals; it sees only depth and poses) and the evaluation (ground-truth
+planner, global layer; it sees only depth and poses) and the evaluation (ground-truth
 clearance, and coverage when given).  The same loop runs the paper's 2D slice mode (row
 sensor, differential drive, one voxel layer) and full 3D (pinhole camera, SE(3)
 primitives); the scene decides which.
@@ -42,7 +42,7 @@ class StepRecord:
     seen_cells: int
     coverage: float
     clearance_m: float  #: evaluation only: ground-truth clearance of the robot along the last motion
-    frontier_step: bool = False  #: the step headed for a frontier goal (the tree found too little)
+    frontier_step: bool = False  #: the global layer chose the step (the tree found too little, or the map stopped growing)
     planned: bool = True  #: False for the start's look-around turns (no plan)
 
 
@@ -159,7 +159,7 @@ class Explorer:
         try:
             for step in range(1, self.max_steps + 1):
                 # Plan: the tree's first step (Algorithm 1, lines 1-21), a look-around turn,
-                # or a step towards a frontier goal (Sec. V).
+                # or the global layer's step towards a frontier cluster.
                 decision = agent.next_motion(self.T_world_body)
                 plan, primitive = decision.plan, decision.primitive
                 if primitive is None:

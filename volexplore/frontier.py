@@ -10,9 +10,10 @@ information that never comes (the agent sees the map stop growing,
 frontier voxels (unseen voxels next to seen free space) are clustered, each cluster's
 viewpoints are the known-free cells from which a look-around sees part of it
 (:meth:`WavefrontGrid.sight`), and the robot drives to the cluster nearest by path length
-over known free space (a breadth-first wavefront); a cluster that stays after the robot
-stood at its viewpoints, or that no drive reaches, is given up on after ``max_tries``.  When
-no cluster is left, exploration is over.
+over known free space (a breadth-first wavefront), or to the first of the shortest tour
+through all of them (``frontier.order = "tour"``, after FUEL: :func:`open_tour`); a
+cluster that stays after the robot stood at its viewpoints, or that no drive reaches, is
+given up on after ``max_tries``.  When no cluster is left, exploration is over.
 
 The same machinery, driving on its own, is the ``frontier`` baseline (Yamauchi 1997):
 :class:`FrontierPlanner` is both.
@@ -25,7 +26,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
@@ -160,7 +161,7 @@ class WavefrontGrid:
         around = self.neighbours(root)
         downhill = around[np.argmin(dist[tuple(around.T)])] - root
         heading = node_poses[:, :3, 0]  # body x axes
-        score = d_nodes - 0.9 * (heading @ downhill.astype(np.float64))
+        score = d_nodes - 0.45 * (heading @ downhill.astype(np.float64))  # swings < 1 cell: ties only
         if leave_root:
             score[0] = np.inf
         best = int(np.argmin(score))
@@ -193,6 +194,9 @@ class GoalView:
     labels: np.ndarray  #: (N,) the cluster of each (0 the largest)
     target: np.ndarray  #: (M, 3) centres of the wavefront cells of the cluster headed for
     viewpoints: np.ndarray  #: (K, 3) centres of its viewpoint cells (a look-around there sees it)
+    #: (T, 3) the tour's stops (``order = "tour"``): the robot, then each cluster's nearest
+    #: viewpoint cell in the order of the tour; empty when the nearest cluster is the goal
+    tour: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @staticmethod
     def empty() -> "GoalView":
@@ -228,14 +232,18 @@ class FrontierPlanner:
     the look-around on arrival sees some of its voxels (:meth:`WavefrontGrid.sight`: within
     ``reach`` in 2D; in 3D from the camera's minimum range to ``reach`` beyond it, inside the
     vertical half field of view).  The goal is the candidate nearest by path length over known
-    free space (the wavefront from the robot's cell).  Known free for the wavefront: the
+    free space (the wavefront from the robot's cell); with ``order = "tour"`` (the global
+    layer's ``frontier.order``), the first of the shortest open tour through all candidates
+    (:meth:`_tour`).  Known free for the wavefront: the
     cells whose centres pass the collision rule, the cells of the robot's own path (it was
     admissible; at the cell size a passage little wider than the robot has no free centre),
     and the cells of the tree.  The robot drives there by the primitives: the first
     primitive towards the node of a ``horizon``-deep primitive tree nearest the goal along
-    the wavefront (as :class:`FrontierNavigator` does), the least far one where none gets
-    closer; where only turns in place are admissible within the horizon, the tree grows a
-    full turn deeper.  A drive that stalls closes the wavefront's way on from the robot's
+    the wavefront, the least far one where none gets
+    closer (the heading orders only equally near nodes); where only turns in place are
+    admissible within the horizon, or the wavefront from the robot hardly leaves the tree's
+    own cells (a narrow spot that only motions link to the rest), the tree grows a full
+    turn deeper.  A drive that stalls closes the wavefront's way on from the robot's
     cell (cells no tree node reaches), so that the next goal is routed round.  On arrival
     (the robot's cell is a goal cell) it turns a full circle in place (Yamauchi's sensor
     sweep), unless it has already turned within ``reach`` of here (it saw what it could).
@@ -256,8 +264,12 @@ class FrontierPlanner:
     #: it is the global layer itself, driving on its own (as its author describes it)
     uses_global_goals = False
 
-    def __init__(self, config: FrontierPlannerConfig, tree: PrimitiveTree, max_nodes: int) -> None:
+    def __init__(self, config: FrontierPlannerConfig, tree: PrimitiveTree, max_nodes: int,
+                 order: str = "nearest") -> None:
         self.config = config
+        #: "nearest": the nearest cluster first (Yamauchi); "tour": the first of the shortest
+        #: open tour through all clusters (:meth:`_tour`, after FUEL)
+        self.order = order
         self.tree = tree
         self.primitives = tree.primitives
         self.predictor = tree.predictor
@@ -310,22 +322,18 @@ class FrontierPlanner:
         if not self._candidates(cells, labels):
             return self._stop(root, "no frontier cluster left", t_start)
         # The wavefront over known free space from the robot, and the tree it drives by.
-        node_poses, parent, prim = self.tree.grow(root, c.horizon, self.max_nodes)
-        if np.all(np.linalg.norm(node_poses[:, :3, 3] - root[:3, 3], axis=1) < 1e-9):
-            # Only turns in place are admissible within the horizon (the robot drove into a
-            # spot it cannot reverse out of): grow deep enough to face any way and go.
-            turn = full_turn(self.primitives)
-            node_poses, parent, prim = self.tree.grow(root, c.horizon + len(turn), self.max_nodes)
-        # Known free: cell centres by the collision rule and where the robot drove (its own
-        # path was admissible; it keeps narrow passages connected at the cell size), less
-        # the cells a drive could not enter; and the tree's cells (admissible now).
-        tree = self.grid.tree_cells(node_poses, parent)
-        free = ((self.grid.free_centres(root) | self.driven) & ~self._closed) | tree
         cell = self.grid.cells(root[:3, 3])[0]
         self._recent.append(root[:3, 3].copy())
-        start = np.zeros(self.grid.shape, dtype=bool)
-        start[tuple(cell)] = True
-        from_robot = wavefront(free, start)
+        node_poses, parent, prim, free, tree, from_robot = self._reach(root, cell, c.horizon)
+        deeper = c.horizon + len(full_turn(self.primitives))
+        if np.all(np.linalg.norm(node_poses[:, :3, 3] - root[:3, 3], axis=1) < 1e-9) \
+                or np.count_nonzero(np.isfinite(from_robot) & ~tree) < np.count_nonzero(tree):
+            # Only turns in place are admissible within the horizon (the robot drove into a
+            # spot it cannot reverse out of), or the wavefront from the robot hardly leaves
+            # the tree's own cells (at the wavefront's cell size a narrow spot is linked to
+            # the rest only by motions, and from this heading the tree has none that link
+            # it): grow deep enough to face any way and go.
+            node_poses, parent, prim, free, tree, from_robot = self._reach(root, cell, deeper)
         # The nearest reachable cluster by path length; after a try at one that fails here
         # (looked at from nearby already, or unreached), the next; after tries, the clusters
         # again (a cluster tried around the robot may have a far part left).
@@ -341,6 +349,20 @@ class FrontierPlanner:
             return self._stop(root, "no frontier cluster left", t_start)
         return self._stop(root, "no reachable frontier cluster left", t_start)
 
+    def _reach(self, root: np.ndarray, cell: np.ndarray, depth: int) -> tuple:
+        """The primitive tree of ``depth`` levels from ``root``, the known-free cells and
+        the wavefront from the robot's ``cell`` through them: (node_poses, parent, prim,
+        free, tree cells, distance from the robot)."""
+        node_poses, parent, prim = self.tree.grow(root, depth, self.max_nodes)
+        # Known free: cell centres by the collision rule and where the robot drove (its own
+        # path was admissible; it keeps narrow passages connected at the cell size), less
+        # the cells a drive could not enter; and the tree's cells (admissible now).
+        tree = self.grid.tree_cells(node_poses, parent)
+        free = ((self.grid.free_centres(root) | self.driven) & ~self._closed) | tree
+        start = np.zeros(self.grid.shape, dtype=bool)
+        start[tuple(cell)] = True
+        return node_poses, parent, prim, free, tree, wavefront(free, start)
+
     def _visit_nearest(self, candidates: list[np.ndarray], here: Replan) -> tuple[Plan | None, bool]:
         """The step towards (or the look-around at) the nearest candidate cluster that is
         still to visit from ``here``, or None; and whether tries were counted on the way (at
@@ -355,6 +377,8 @@ class FrontierPlanner:
             if math.isfinite(d):
                 ranked.append((d, len(mine), mask, goal))
         ranked.sort(key=lambda r: (r[0], -r[1]))
+        if self.order == "tour":
+            ranked = self._tour(ranked, here)
         tries = int(self.tries.sum())
         for d, size, mask, goal in ranked:
             if goal[tuple(here.cell)]:
@@ -400,6 +424,44 @@ class FrontierPlanner:
             self._show(mask, goal)
             return self._plan(here.node_poses, here.parent, here.prim, best, step, float(size), here.t_start), True
         return None, int(self.tries.sum()) > tries
+
+    def _tour(self, ranked: list, here: Replan) -> list:
+        """``ranked`` (distance, size, cluster mask, viewpoint mask) in the order of the
+        shortest open tour from the robot through the viewpoints of every cluster (FUEL's
+        global tour, B. Zhou et al., RA-L 2021, there solved as an ATSP with LKH).  A leg's cost
+        is its time: the wavefront path over known free space between the two viewpoint sets
+        at the fastest primitive's speed, and on the first leg also the turn from the robot's
+        heading towards the nearest viewpoint at the fastest yaw rate (:func:`open_tour`)."""
+        n = len(ranked)
+        if n < 2:
+            self.goal.tour = np.zeros((0, 3))
+            return ranked
+        speed = max(float(np.linalg.norm(p.v)) for p in self.primitives)
+        yaw_rate = max(abs(p.omega[2]) for p in self.primitives)
+        seconds = self.grid.cell / speed  # per wavefront cell
+        # Stage: leg costs; node 0 is the robot, node k + 1 the cluster ranked[k].
+        cost = np.zeros((n + 1, n + 1))
+        flat = [np.flatnonzero(goal) for *_, goal in ranked]
+        for i in range(n):
+            dist = wavefront(here.free, ranked[i][3]).ravel()
+            for j in range(n):
+                if j != i:
+                    cost[i + 1, j + 1] = dist[flat[j]].min() * seconds
+        heading = math.atan2(here.root[1, 0], here.root[0, 0])  # the body's x axis, world frame
+        stops = np.zeros((n + 1, 3))
+        stops[0] = here.root[:3, 3]
+        for j, (d, _, _, goal) in enumerate(ranked):
+            nearest = np.argwhere(goal & (here.from_robot == d))[0]
+            stops[j + 1] = self.predictor.lo + (nearest + 0.5) * self.grid.cell
+            off = stops[j + 1, :2] - here.root[:2, 3]
+            turn = abs(math.remainder(math.atan2(off[1], off[0]) - heading, 2.0 * math.pi)) if d > 0 else 0.0
+            cost[0, j + 1] = d * seconds + turn / yaw_rate
+        # Stage: the tour (nearest neighbour, then 2-opt).
+        order = open_tour(cost)
+        self.goal.tour = stops[[0] + order]
+        if self.grid.planar:
+            self.goal.tour[:, 2] = here.root[2, 3]
+        return [ranked[k - 1] for k in order]
 
     def _candidates(self, cells: np.ndarray, labels: np.ndarray) -> list[np.ndarray]:
         """The wavefront cells of each cluster's voxels not yet given up on, for the clusters
@@ -478,6 +540,34 @@ class FrontierPlanner:
         return plan
 
 
+def open_tour(cost: np.ndarray) -> list[int]:
+    """The order of nodes ``1..n`` of a short open tour from node 0 through all of them,
+    ``cost[i, j]`` the leg from ``i`` to ``j`` (symmetric between nodes ``1..n``; the legs
+    from node 0 need not be).  The tour ends anywhere: it is the cycle closed by free legs
+    back to node 0.  Nearest-neighbour construction (ties to the lower index), then 2-opt:
+    reversing a stretch of the tour changes only its two end legs, since the legs inside it
+    are symmetric; reversals are taken while one shortens the tour."""
+    n = cost.shape[0] - 1
+    closed = np.array(cost, dtype=np.float64)
+    closed[1:, 0] = 0.0  # the free legs back
+    order, left = [0], set(range(1, n + 1))
+    while left:
+        k = min(left, key=lambda j: (closed[order[-1], j], j))
+        order.append(k)
+        left.remove(k)
+    order.append(0)
+    improved = True
+    while improved:
+        improved = False
+        for a in range(1, n):
+            for b in range(a + 1, n + 1):
+                p, q, r, t = order[a - 1], order[a], order[b], order[b + 1]
+                if closed[p, r] + closed[q, t] < closed[p, q] + closed[r, t] - 1e-9:
+                    order[a:b + 1] = order[a:b + 1][::-1]
+                    improved = True
+    return order[1:-1]
+
+
 @njit(cache=True)
 def wavefront(free, goal):
     """Breadth-first distance (in 6-connected cell steps) from the goal cells through free cells."""
@@ -515,4 +605,4 @@ def build_global_goals(config: Config, predictor: MeasurementPredictor, primitiv
     if not config.frontier.enabled:
         return None
     tree = PrimitiveTree(config.planner, primitives, predictor, config.robot.radius, planar)
-    return FrontierPlanner(config.frontier_planner, tree, config.planner.max_nodes)
+    return FrontierPlanner(config.frontier_planner, tree, config.planner.max_nodes, order=config.frontier.order)

@@ -24,8 +24,10 @@ Entity paths::
                              + their variances (AnyValues ``variance``)
     world/map/frontiers      frontier points coloured by cluster (Points3D; ``cluster`` AnyValues)
     world/goal/target        the global layer's target cluster, wavefront cell centres (Points3D)
-    world/goal/viewpoints    its viewpoints: cells a look-around there sees it from (Points3D);
-                             both empty on steps the tree chose
+    world/goal/viewpoints    its viewpoints: cells a look-around there sees it from (Points3D)
+    world/goal/tour          the tour through the clusters (``frontier.order = "tour"``): the
+                             robot, then one viewpoint per cluster (LineStrips3D); all three
+                             empty on steps the tree chose
     world/plan/tree          planner tree edges (LineStrips3D, thin white)
     world/plan/path          chosen path (LineStrips3D, thick)
     map/mean, map/variance   2D map images (Image, RGB uint8, +y up)
@@ -591,16 +593,20 @@ class Recorder:
         self._rec.log("world/map/frontiers", rr.Points3D(p, colors=colors, radii=rr.Radius.ui_points(3.0)),
                       rr.AnyValues(cluster=labels.astype(np.int32)))
 
-    def log_goal(self, target: Any, viewpoints: Any) -> None:
+    def log_goal(self, target: Any, viewpoints: Any, tour: Any) -> None:
         """The global layer's goal: its target cluster's cell centres ``(M, 3)`` at
-        ``world/goal/target`` and its viewpoints ``(K, 3)`` at ``world/goal/viewpoints``
-        (empty arrays: the tree chose this step)."""
+        ``world/goal/target``, its viewpoints ``(K, 3)`` at ``world/goal/viewpoints`` and the
+        tour's stops ``(T, 3)`` (the robot first) at ``world/goal/tour`` (empty arrays: the tree
+        chose this step, or the goal is the nearest cluster)."""
         t = _points(target, "goal target")
         v = _points(viewpoints, "goal viewpoints")
+        tour = _points(tour, "goal tour")
         if not self._active():
             return
         self._rec.log("world/goal/target", rr.Points3D(t, colors=[[255, 60, 60]], radii=rr.Radius.ui_points(5.0)))
         self._rec.log("world/goal/viewpoints", rr.Points3D(v, colors=[[40, 200, 60]], radii=rr.Radius.ui_points(4.0)))
+        self._rec.log("world/goal/tour", rr.LineStrips3D([tour] if len(tour) >= 2 else [], colors=[[255, 200, 0]],
+                                                         radii=rr.Radius.ui_points(1.5)))
 
     def log_plan(self, tree_segments: Any, chosen_path: Any) -> None:
         """Planner tree edges ``(S, 2, 3)`` (at most 5000 drawn) at ``world/plan/tree`` and the

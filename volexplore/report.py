@@ -70,6 +70,7 @@ class MapSnapshot:
     frontier_colors: np.ndarray | None = None  #: (N, 3) uint8, by cluster
     target: np.ndarray | None = None  #: (M, 3) the global layer's target cluster at this step
     viewpoints: np.ndarray | None = None  #: (K, 3) its viewpoints
+    tour: np.ndarray | None = None  #: (T, 3) the tour's stops, the robot first (``frontier.order = "tour"``)
 
 
 @dataclass
@@ -235,7 +236,7 @@ def read_recording(path: str | Path) -> Recording:
     two_d: bool | None = None
     # step -> (positions, colors): frontier points (map rate), the goal's target and viewpoints
     goal_parts: dict[str, dict[int, tuple[np.ndarray, np.ndarray | None]]] = {
-        "frontiers": {}, "target": {}, "viewpoints": {}}
+        "frontiers": {}, "target": {}, "viewpoints": {}, "tour": {}}
 
     for chunk in chunks:
         ent = chunk.entity_path
@@ -298,6 +299,13 @@ def read_recording(path: str | Path) -> Recording:
                 if "Points3D:colors" in names and (c := _row_numeric(rb.column("Points3D:colors"), i)) is not None:
                     colors = _rgb(c, len(pos) // 3)
                 goal_parts[kind][int(steps[i])] = (pos.reshape(-1, 3).astype(np.float64), colors)
+        elif ent == "/world/goal/tour" and "LineStrips3D:strips" in names:
+            for i in range(rb.num_rows):
+                strips = _row_values(rb.column("LineStrips3D:strips"), i)
+                if strips is None or np.isnan(steps[i]):
+                    continue
+                pos = strips.flatten().flatten().to_numpy(zero_copy_only=False) if len(strips) else np.zeros(0)
+                goal_parts["tour"][int(steps[i])] = (pos.reshape(-1, 3).astype(np.float64), None)
         elif ent == "/__properties/config":
             text = _json_property(rb, "json")
             if text is not None:
@@ -344,7 +352,7 @@ def read_recording(path: str | Path) -> Recording:
             log10_variance_range=None if vr is None or len(vr) != 2 else (float(vr[0]), float(vr[1])),
             robot_xy=None if rxy is None or len(rxy) != 2 else (float(rxy[0]), float(rxy[1])),
             frontiers=at["frontiers"][0], frontier_colors=at["frontiers"][1], target=at["target"][0],
-            viewpoints=at["viewpoints"][0]))
+            viewpoints=at["viewpoints"][0], tour=at["tour"][0]))
 
     return Recording(path=path, application_id=entry.application_id, recording_id=entry.recording_id,
                      config=config if config is not None else {}, metrics=metrics, two_d=two_d,
@@ -608,6 +616,8 @@ def _snapshots(rec: Recording, out: Path) -> None:
                              c=s.frontier_colors / 255.0 if s.frontier_colors is not None else "orange")
             if s.target is not None and len(s.target):
                 ax_m.scatter(s.target[:, 0], s.target[:, 1], s=14, marker="x", color="#ff3c3c", linewidths=1)
+            if s.tour is not None and len(s.tour) >= 2:
+                ax_m.plot(s.tour[:, 0], s.tour[:, 1], "-", color="#ffc800", linewidth=1.0)
             if s.viewpoints is not None and len(s.viewpoints):
                 ax_m.scatter(s.viewpoints[:, 0], s.viewpoints[:, 1], s=10, marker="s", color="#28c83c",
                              edgecolors="k", linewidths=0.3)
@@ -620,7 +630,7 @@ def _snapshots(rec: Recording, out: Path) -> None:
     fig.suptitle("Map snapshots: SDF mean (red: behind surface, blue: free side) and variance "
                  "(darker = smaller); grey = unknown, white = seen free; green dot = robot;\n"
                  "dots on the mean: frontier clusters (one colour each), red x: the global goal's cluster, "
-                 "green squares: its viewpoints", fontsize=11)
+                 "green squares: its viewpoints, yellow line: the tour", fontsize=11)
     fig.savefig(out, dpi=100)
     plt.close(fig)
 

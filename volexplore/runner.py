@@ -264,9 +264,9 @@ def _log_goal(recorder: Recorder, explorer: Explorer, rec: StepRecord, given_up_
     if goals is None:
         return
     if rec.frontier_step:
-        recorder.log_goal(goals.goal.target, goals.goal.viewpoints)
+        recorder.log_goal(goals.goal.target, goals.goal.viewpoints, goals.goal.tour)
     else:
-        recorder.log_goal(np.zeros((0, 3)), np.zeros((0, 3)))
+        recorder.log_goal(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
     for cells, reason in goals.given_up[given_up_logged[0]:]:
         recorder.log_text(f"global layer: gave up on {cells} frontier cells ({reason})")
     given_up_logged[0] = len(goals.given_up)

@@ -60,7 +60,7 @@ __all__ = [
 #: Folder holding the builtin scene data (``/work/main/scenes`` next to the package).
 SCENES_DIR: Path = Path(__file__).resolve().parent.parent / "scenes"
 #: Names accepted by :meth:`Scene.load` besides file paths.
-BUILTIN_SCENES: tuple[str, ...] = ("intel", "office", "circles", "hallway", "furnished")
+BUILTIN_SCENES: tuple[str, ...] = ("intel", "office", "building", "circles", "hallway", "furnished")
 #: Mesh file extensions read with ``open3d.io.read_triangle_mesh``.
 MESH_EXTENSIONS: tuple[str, ...] = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")
 #: ROS map metadata extensions.
@@ -75,6 +75,7 @@ GENERATED_RESOLUTION = 0.05
 _BUILTIN_FILES = {
     "intel": Path("intel") / "intel.yaml",
     "office": Path("office") / "willowgarage.ply",
+    "building": Path("office") / "willowgarage.ply",  # the whole building; its own explore.toml
 }
 
 PathLike = Union[str, Path]

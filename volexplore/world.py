@@ -1,7 +1,7 @@
 """The simulated world: a ground-truth scene that renders the agent's depth readings,
 places the robot at its start, and answers the evaluation's ground-truth questions.
 
-Nothing on the agent's side (map, predictor, planner, frontier goals: see
+Nothing on the agent's side (map, predictor, planner, global layer: see
 :mod:`volexplore.agent`) imports this module or holds a :class:`Scene`; the runner
 takes depth from the world and hands it to the agent (tests/test_architecture.py).
 """
