@@ -159,3 +159,66 @@ def test_open_tour_visits_the_far_side_first_when_that_is_shorter():
         best = min(length(p, c) for p in itertools.permutations(range(1, n + 1)))
         optimal += abs(length(order, c) - best) < 1e-9
     assert optimal >= 180
+
+
+def _wedge_layer():
+    """The scene of the first global-layer test: a seen wedge ahead (+x) of a robot at the
+    origin, unseen space 2 m out; the robot faces away from it."""
+    row = vx.RowSensor(121, 120.0, min_range=0.1, max_range=2.0)
+    tsdf = vx.GaussianTSDF(0.05, trunc_pos=0.3, slice_height=0.5)
+    T_body = pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.0)
+    tsdf.integrate(np.full(row.shape, np.inf, np.float32), row, T_body @ T_BODY_CAMERA)
+    tsdf.mark_free(T_body[:3, 3][None], 0.3)
+    bounds = (np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 1.0]))
+    pred = MeasurementPredictor(tsdf, vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
+    prims = differential_drive_primitives([0.0, 0.5], [-0.8, 0.0, 0.8], 1.0)
+    return build_global_goals(Config(), pred, prims, planar=True), pose_from_xyz_yaw(0.0, 0.0, 0.5, np.pi)
+
+
+def test_ways_closed_by_stalled_drives_reopen_when_nothing_is_reachable():
+    """Cells a stalled drive closed were closed from elsewhere: where no cluster is reachable
+    without them, the global layer reopens them (a narrow door may be the only way out)."""
+    goals, _ = _wedge_layer()
+    inside = pose_from_xyz_yaw(1.2, 0.0, 0.5, np.pi)  # in the wedge, no frontier within reach
+    robot_cell = goals.grid.cells(inside[:3, 3])
+    only_here = np.zeros(goals.grid.shape, dtype=bool)
+    only_here[tuple(robot_cell.T)] = True
+    goals.grid.tree_cells = lambda node_poses, parent=None: only_here.copy()  # the tree links nothing
+    plan = goals.plan(inside)  # nothing closed: a drive
+    assert plan.first_step is not None and goals.reopened == 0
+    goals._closed[:] = True  # every way closed: nothing reachable from the robot's cell
+    goals._closed[tuple(robot_cell.T)] = False
+    plan = goals.plan(inside)
+    assert plan.first_step is not None and plan.first_step.length + abs(plan.first_step.omega[2]) > 0
+    assert goals.reopened == 1 and not goals._closed.any()
+
+
+def test_the_run_ends_when_no_cluster_is_reachable_and_the_map_stops_growing():
+    """A run never spends its budget on tree steps that add nothing: clusters are left but
+    none is reachable, and the map has stopped growing, for ``frontier.unreachable_steps``
+    steps in a row: the agent stops and says why."""
+    from dataclasses import replace
+
+    from volexplore.agent import Agent
+    from volexplore.config import config_from_dict
+
+    config = config_from_dict({"frontier": {"unreachable_steps": 3}}).for_mode(planar=True)
+    row = vx.RowSensor(121, 120.0, min_range=0.1, max_range=2.0)
+    bounds = (np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 1.0]))
+    agent = Agent(config, row, bounds, planar=True, slice_height=0.5)
+    T = pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.0)
+    agent.start(T)
+    agent.integrate(np.full(row.shape, np.inf, np.float32), T @ T_BODY_CAMERA)
+    turn = agent.primitives[0]
+    real = agent.planner.plan(T)
+    tree_step = replace(real, first_step=turn, best_value=1e6)  # the tree promises plenty
+    unreachable = replace(real, first_step=None, stop_reason="no reachable frontier cluster left")
+    agent.planner.plan = lambda pose: tree_step
+    agent.global_goals.plan = lambda pose: unreachable
+    agent.seen_cells = [1000] * 20  # the map has stopped growing
+    decisions = [agent.next_motion(T) for _ in range(3)]
+    assert [d.primitive for d in decisions[:2]] == [turn, turn]  # the tree's step meanwhile
+    assert decisions[2].primitive is None
+    assert decisions[2].stop_reason == ("no reachable frontier cluster left, and the map did not grow in 3 steps")
+    agent.seen_cells.append(2000)  # the map grows again: the count starts over
+    assert agent.next_motion(T).primitive is turn

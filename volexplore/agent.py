@@ -61,6 +61,7 @@ class Agent:
             if self.planner.uses_global_goals else None
         self.seen_cells: list[int] = []  #: the map's seen cells after each integration
         self._looking: list[MotionPrimitive] = []
+        self._unreachable_for = 0  # steps in a row with clusters left, none reachable, the map not growing
 
     def start(self, T_world_body: np.ndarray) -> None:
         """The robot stands at ``T_world_body`` (world from body): its ball is free space."""
@@ -114,17 +115,26 @@ class Agent:
         if self.global_goals is None:
             return Decision(plan.first_step, plan)
         little = plan.best_value <= self.planner.info_min  # INFOMIN (Algorithm 1, line 15)
-        if not (little or self.stalled()):
+        stalled = self.stalled()
+        if not (little or stalled):
             self.global_goals.interrupt()  # the tree found enough: it chooses the motion
+            self._unreachable_for = 0
             return Decision(plan.first_step, plan)
         # The global layer: nothing worth INFOMIN within the tree's reach (or what it
         # promises does not come): head for the nearest frontier cluster's viewpoints.
         goal = self.global_goals.plan(T_world_body)
         if goal.first_step is not None:
+            self._unreachable_for = 0
             return Decision(goal.first_step, plan, towards_frontier=True, goal=self.global_goals.goal)
         if goal.stop_reason == "no frontier cluster left":
             return Decision(None, plan, stop_reason="no frontier cluster left")  # explored
-        return Decision(plan.first_step, plan)  # no cluster reachable now: the tree's step
+        # No cluster reachable now: the tree's step, for as long as the map still grows.
+        self._unreachable_for = self._unreachable_for + 1 if stalled else 0
+        limit = self.config.frontier.unreachable_steps
+        if self._unreachable_for >= limit:
+            return Decision(None, plan, stop_reason=f"no reachable frontier cluster left, and the map did not "
+                                                    f"grow in {limit} steps")
+        return Decision(plan.first_step, plan)
 
     def can_move(self, T_world_body: np.ndarray) -> bool:
         """Whether some primitive that moves the robot is admissible from ``T_world_body``."""

@@ -202,6 +202,9 @@ class FrontierConfig:
     enabled: bool = True  #: the global layer on; off: the paper's planner alone (``volexplore reproduce``)
     stall_steps: int = 10  #: the robot is stalled when over this many steps ...
     stall_gain: float = 0.002  #: ... the seen cells grew by less than this fraction
+    #: the run ends when, for this many steps in a row, clusters are left but none is reachable
+    #: and the map is not growing (the tree's steps add nothing: it would spend the budget)
+    unreachable_steps: int = 50
     #: which cluster is the goal: "nearest" by path length, or "tour": the first of the
     #: shortest open tour through every cluster's viewpoints (after FUEL)
     order: str = "nearest"
@@ -211,6 +214,8 @@ class FrontierConfig:
             raise ConfigError(f"frontier.stall_steps must be >= 1, got {self.stall_steps}")
         if not self.stall_gain >= 0:
             raise ConfigError(f"frontier.stall_gain must be >= 0, got {self.stall_gain!r}")
+        if self.unreachable_steps < 1:
+            raise ConfigError(f"frontier.unreachable_steps must be >= 1, got {self.unreachable_steps}")
         if self.order not in FRONTIER_ORDERS:
             raise ConfigError(f"frontier.order must be one of {', '.join(FRONTIER_ORDERS)}, got {self.order!r}")
 

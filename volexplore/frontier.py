@@ -285,6 +285,7 @@ class FrontierPlanner:
         self._looked = np.zeros(self.grid.shape, dtype=bool)  # the cells of past look-arounds
         self.driven = np.zeros(self.grid.shape, dtype=bool)  #: the cells of the robot's own path
         self._closed = np.zeros(self.grid.shape, dtype=bool)  # cells a stalled drive could not enter
+        self.reopened = 0  #: times the closed cells were reopened (nothing was reachable without them)
         self._last_position: np.ndarray | None = None
         #: (cells, reason) of each give-up: frontier cells whose clusters had ``max_tries`` tries
         self.given_up: list[tuple[int, str]] = []
@@ -321,9 +322,28 @@ class FrontierPlanner:
         self.goal = GoalView(frontiers, labels, np.zeros((0, 3)), np.zeros((0, 3)))
         if not self._candidates(cells, labels):
             return self._stop(root, "no frontier cluster left", t_start)
-        # The wavefront over known free space from the robot, and the tree it drives by.
         cell = self.grid.cells(root[:3, 3])[0]
         self._recent.append(root[:3, 3].copy())
+        step = self._drive(root, cell, cells, labels, t_start)
+        if step is None and self._candidates(cells, labels) and self._closed.any():
+            # Nothing reachable through the ways that stalled drives closed: they were closed
+            # from elsewhere (a narrow door the robot failed to pass may be the only way out
+            # of where it is now).  Reopen them; the clusters' tries still count each stall.
+            self._closed[:] = False
+            self.reopened += 1
+            step = self._drive(root, cell, cells, labels, t_start)
+        if step is not None:
+            return step
+        if not self._candidates(cells, labels):  # tries used the last ones up
+            return self._stop(root, "no frontier cluster left", t_start)
+        return self._stop(root, "no reachable frontier cluster left", t_start)
+
+    def _drive(self, root: np.ndarray, cell: np.ndarray, cells: np.ndarray, labels: np.ndarray,
+               t_start: float) -> Plan | None:
+        """The step towards the nearest reachable cluster (or the tour's first), or a
+        look-around on arrival; None where no cluster is reachable or tries used them up."""
+        c = self.config
+        # The wavefront over known free space from the robot, and the tree it drives by.
         node_poses, parent, prim, free, tree, from_robot = self._reach(root, cell, c.horizon)
         deeper = c.horizon + len(full_turn(self.primitives))
         if np.all(np.linalg.norm(node_poses[:, :3, 3] - root[:3, 3], axis=1) < 1e-9) \
@@ -345,9 +365,7 @@ class FrontierPlanner:
                 return step
             if not tried:
                 break
-        if not candidates:  # tries used the last ones up
-            return self._stop(root, "no frontier cluster left", t_start)
-        return self._stop(root, "no reachable frontier cluster left", t_start)
+        return None
 
     def _reach(self, root: np.ndarray, cell: np.ndarray, depth: int) -> tuple:
         """The primitive tree of ``depth`` levels from ``root``, the known-free cells and
