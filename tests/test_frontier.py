@@ -46,11 +46,9 @@ def test_the_drive_prefers_a_node_nearer_the_goal_to_a_turn_that_faces_it():
     assert grid.nearest_node(np.stack([root, level, turned]), dist, leave_root=True) == 2
 
 
-def test_global_layer_turns_the_robot_towards_the_frontier_behind_it():
-    """Free space ahead (+x) ends 2 m out in unseen space; the robot faces away (-x) and
-    its short tree cannot see the frontier: the global layer's step turns it, its goal is
-    the cluster ahead with viewpoints within ``reach`` of it, and once the cluster has had
-    its tries there is no cluster left."""
+def _wedge_layer():
+    """The scene of the first global-layer test: a seen wedge ahead (+x) of a robot at the
+    origin, unseen space 2 m out; the robot faces away from it."""
     row = vx.RowSensor(121, 120.0, min_range=0.1, max_range=2.0)
     tsdf = vx.GaussianTSDF(0.05, trunc_pos=0.3, slice_height=0.5)
     T_body = pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.0)
@@ -59,9 +57,16 @@ def test_global_layer_turns_the_robot_towards_the_frontier_behind_it():
     bounds = (np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 1.0]))
     pred = MeasurementPredictor(tsdf, vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
     prims = differential_drive_primitives([0.0, 0.5], [-0.8, 0.0, 0.8], 1.0)
+    return build_global_goals(Config(), pred, prims, planar=True), pose_from_xyz_yaw(0.0, 0.0, 0.5, np.pi)
+
+
+def test_global_layer_turns_the_robot_towards_the_frontier_behind_it():
+    """Free space ahead (+x) ends 2 m out in unseen space; the robot faces away (-x) and
+    its short tree cannot see the frontier: the global layer's step turns it, its goal is
+    the cluster ahead with viewpoints within ``reach`` of it, and once the cluster has had
+    its tries there is no cluster left."""
+    goals, facing_away = _wedge_layer()
     config = Config()
-    goals = build_global_goals(config, pred, prims, planar=True)
-    facing_away = pose_from_xyz_yaw(0.0, 0.0, 0.5, np.pi)
     plan = goals.plan(facing_away)
     assert plan.first_step is not None and plan.stop_reason == ""
     # It cannot drive forward into unknown space: it turns.
@@ -159,20 +164,6 @@ def test_open_tour_visits_the_far_side_first_when_that_is_shorter():
         best = min(length(p, c) for p in itertools.permutations(range(1, n + 1)))
         optimal += abs(length(order, c) - best) < 1e-9
     assert optimal >= 180
-
-
-def _wedge_layer():
-    """The scene of the first global-layer test: a seen wedge ahead (+x) of a robot at the
-    origin, unseen space 2 m out; the robot faces away from it."""
-    row = vx.RowSensor(121, 120.0, min_range=0.1, max_range=2.0)
-    tsdf = vx.GaussianTSDF(0.05, trunc_pos=0.3, slice_height=0.5)
-    T_body = pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.0)
-    tsdf.integrate(np.full(row.shape, np.inf, np.float32), row, T_body @ T_BODY_CAMERA)
-    tsdf.mark_free(T_body[:3, 3][None], 0.3)
-    bounds = (np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 1.0]))
-    pred = MeasurementPredictor(tsdf, vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
-    prims = differential_drive_primitives([0.0, 0.5], [-0.8, 0.0, 0.8], 1.0)
-    return build_global_goals(Config(), pred, prims, planar=True), pose_from_xyz_yaw(0.0, 0.0, 0.5, np.pi)
 
 
 def test_ways_closed_by_stalled_drives_reopen_when_nothing_is_reachable():
