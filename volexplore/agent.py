@@ -131,7 +131,7 @@ class Agent:
         # No cluster reachable now: the tree's step, for as long as the map still grows.
         self._unreachable_for = self._unreachable_for + 1 if stalled else 0
         limit = self.config.frontier.unreachable_steps
-        if self._unreachable_for >= limit:
+        if limit is not None and self._unreachable_for >= limit:
             return Decision(None, plan, stop_reason=f"no reachable frontier cluster left, and the map did not "
                                                     f"grow in {limit} steps")
         return Decision(plan.first_step, plan)

@@ -203,8 +203,9 @@ class FrontierConfig:
     stall_steps: int = 10  #: the robot is stalled when over this many steps ...
     stall_gain: float = 0.002  #: ... the seen cells grew by less than this fraction
     #: the run ends when, for this many steps in a row, clusters are left but none is reachable
-    #: and the map is not growing (the tree's steps add nothing: it would spend the budget)
-    unreachable_steps: int = 50
+    #: and the map is not growing; None: off (the default: on Intel seeds 0-4, 50 steps ended
+    #: every run early, one at 38.4 %: the clusters it called unreachable were not)
+    unreachable_steps: int | None = None
     #: which cluster is the goal: "nearest" by path length, or "tour": the first of the
     #: shortest open tour through every cluster's viewpoints (after FUEL)
     order: str = "nearest"
@@ -214,7 +215,7 @@ class FrontierConfig:
             raise ConfigError(f"frontier.stall_steps must be >= 1, got {self.stall_steps}")
         if not self.stall_gain >= 0:
             raise ConfigError(f"frontier.stall_gain must be >= 0, got {self.stall_gain!r}")
-        if self.unreachable_steps < 1:
+        if self.unreachable_steps is not None and self.unreachable_steps < 1:
             raise ConfigError(f"frontier.unreachable_steps must be >= 1, got {self.unreachable_steps}")
         if self.order not in FRONTIER_ORDERS:
             raise ConfigError(f"frontier.order must be one of {', '.join(FRONTIER_ORDERS)}, got {self.order!r}")
