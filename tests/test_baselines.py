@@ -150,7 +150,7 @@ def test_a_diagonal_tree_edge_connects_the_robot_to_its_node_across_cell_faces()
                                 bounds=bounds)
     grid = WavefrontGrid(pred, 0.2, 0.2, planar=False)
     nodes = np.stack([pose_from_xyz_yaw(0.5, 0.5, 0.5, 0.0), pose_from_xyz_yaw(1.1, 1.1, 0.5, 0.0)])
-    free = grid.free(nodes, np.array([-1, 0]))
+    free = grid.free_centres(nodes[0]) | grid.tree_cells(nodes, np.array([-1, 0]))
     here = np.zeros(grid.shape, dtype=bool)
     here[tuple(grid.cells(nodes[0, :3, 3])[0])] = True
     dist = wavefront(free, here)

@@ -63,17 +63,16 @@ class WavefrontGrid:
         idx = np.floor((np.asarray(points, dtype=np.float64).reshape(-1, 3) - self.predictor.lo) / self.cell)
         return np.clip(idx.astype(np.int64), 0, self.shape - 1)
 
-    def free(self, node_poses: np.ndarray, parent: np.ndarray | None = None) -> np.ndarray:
-        """Known-free cells (the planner's collision rule at the cell centres, the robot
-        standing at ``node_poses[0]``), and the cells of the tree (:meth:`tree_cells`)."""
-        return self.free_centres(node_poses[0]) | self.tree_cells(node_poses, parent)
+    def centres(self, idx: np.ndarray) -> np.ndarray:
+        """World centres (N, 3) of the cells ``idx`` (N, 3)."""
+        return self.predictor.lo + (idx + 0.5) * self.cell
 
     def free_centres(self, T_world_body: np.ndarray) -> np.ndarray:
         """Cells whose centres the robot may stand at (the planner's collision rule), the
         robot standing at ``T_world_body`` (world from body)."""
         shape = self.shape
         ii = np.stack(np.meshgrid(*(np.arange(n) for n in shape), indexing="ij"), axis=-1).reshape(-1, 3)
-        centres = self.predictor.lo + (ii + 0.5) * self.cell
+        centres = self.centres(ii)
         if self.planar:
             centres[:, 2] = T_world_body[2, 3]
         return self.predictor.known_free(centres, self.clearance, body=T_world_body[:3, 3]).reshape(shape)
@@ -325,7 +324,7 @@ class FrontierPlanner:
         cell = self.grid.cells(root[:3, 3])[0]
         self._recent.append(root[:3, 3].copy())
         step = self._drive(root, cell, cells, labels, t_start)
-        if step is None and self._candidates(cells, labels) and self._closed.any():
+        if step is None and self._closed.any() and self._candidates(cells, labels):
             # Nothing reachable through the ways that stalled drives closed: they were closed
             # from elsewhere (a narrow door the robot failed to pass may be the only way out
             # of where it is now).  Reopen them; the clusters' tries still count each stall.
@@ -469,8 +468,7 @@ class FrontierPlanner:
         stops = np.zeros((n + 1, 3))
         stops[0] = here.root[:3, 3]
         for j, (d, _, _, goal) in enumerate(ranked):
-            nearest = np.argwhere(goal & (here.from_robot == d))[0]
-            stops[j + 1] = self.predictor.lo + (nearest + 0.5) * self.grid.cell
+            stops[j + 1] = self.grid.centres(np.argwhere(goal & (here.from_robot == d))[0])
             off = stops[j + 1, :2] - here.root[:2, 3]
             turn = abs(math.remainder(math.atan2(off[1], off[0]) - heading, 2.0 * math.pi)) if d > 0 else 0.0
             cost[0, j + 1] = d * seconds + turn / yaw_rate
@@ -521,8 +519,8 @@ class FrontierPlanner:
 
     def _show(self, target: np.ndarray, viewpoints: np.ndarray) -> None:
         """Keep the cluster headed for and its viewpoints (cell masks) in :attr:`goal`."""
-        centre = (lambda m: self.predictor.lo + (np.argwhere(m) + 0.5) * self.grid.cell)
-        self.goal.target, self.goal.viewpoints = centre(target), centre(viewpoints)
+        self.goal.target = self.grid.centres(np.argwhere(target))
+        self.goal.viewpoints = self.grid.centres(np.argwhere(viewpoints))
         if self.grid.planar:
             self.goal.target[:, 2] = self.goal.viewpoints[:, 2] = self._last_position[2]
 
