@@ -235,7 +235,8 @@ def test_frontier_planner_turns_round_to_leave_a_spot_it_cannot_drive_from_withi
     robot, 5 degrees off its axis, barely wider than the robot) needs four turns first.  The
     planner grows its tree deep enough to face any way; the mutation (no deeper tree) stops
     where it stands.  The clusters' far parts count after the one around the robot was
-    tried (the corridor's edges are one cluster)."""
+    tried (the corridor's edges are one cluster).  At the 3D cell size, 0.2 m (at the 2D
+    default, 0.1 m, the robot also gets out by turning one replan at a time)."""
     import dataclasses
 
     import volexplore.frontier as frontier
@@ -243,7 +244,7 @@ def test_frontier_planner_turns_round_to_leave_a_spot_it_cannot_drive_from_withi
     root = pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.0)
     nodes, _, _ = tree.grow(root, Config().frontier_planner.horizon, 1000)
     assert np.allclose(nodes[:, :3, 3], root[:3, 3])  # the trap: only turns within the horizon
-    config = dataclasses.replace(Config().frontier_planner, look_around=False)
+    config = dataclasses.replace(Config().frontier_planner, look_around=False, cell=0.2)
     end = drive(FrontierPlanner(config, tree, 1000), root, 30)
     assert np.linalg.norm(end[:3, 3] - root[:3, 3]) > 0.5
     monkeypatch.setattr(frontier, "full_turn", lambda primitives: [])
@@ -255,10 +256,13 @@ def test_the_robots_own_path_keeps_a_passage_narrower_than_the_cell_centres_conn
     """The wavefront's cells (20 cm) are coarser than the primitives: in a passage only a
     little wider than the robot no cell centre is known free, so the benchmark's Intel seed 4
     robot found every cluster beyond the one it had come through unreachable (18 %).  The
-    cells of the robot's own path (admissible when it drove them) join the wavefront."""
+    cells of the robot's own path (admissible when it drove them) join the wavefront.  At
+    the 3D cell size, 0.2 m (the 2D default is 0.1 m since)."""
+    import dataclasses
+
     from volexplore.frontier import wavefront
     tree = corridor_tree(0.0)
-    planner = FrontierPlanner(Config().frontier_planner, tree, 1000)
+    planner = FrontierPlanner(dataclasses.replace(Config().frontier_planner, cell=0.2), tree, 1000)
     grid = planner.grid
     far, near = pose_from_xyz_yaw(2.8, 0.0, 0.5, 0.0), pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.0)
     free = grid.free_centres(far)
@@ -275,8 +279,11 @@ def test_a_drive_that_keeps_the_robot_within_two_cells_is_hemmed_in():
     """The office's frontier robot cycled for 250 of its 400 steps between two cells 0.25 m
     apart: each step towards one goal brought the other nearer, the progress count is per goal
     and it left its cell every step, so no stall was seen.  A drive that keeps the robot
-    within two cells (0.4 m) of where it stood ``progress_steps`` replans ago is one."""
-    planner = FrontierPlanner(Config().frontier_planner, corridor_tree(0.0), 1000)
+    within two cells (0.4 m at 0.2 m cells, the office's) of where it stood
+    ``progress_steps`` replans ago is one."""
+    import dataclasses
+
+    planner = FrontierPlanner(dataclasses.replace(Config().frontier_planner, cell=0.2), corridor_tree(0.0), 1000)
     n = planner.config.progress_steps
     a, b = np.array([1.0, 0.0, 0.5]), np.array([1.2, 0.15, 0.5])
     for i in range(n):
@@ -359,15 +366,18 @@ def test_frontier_explores_the_hallway_past_its_shadow_edges(monkeypatch):
     their corners, whose near end the robot reaches first.  A visit tries the part of a
     cluster around the robot only, so the robot drives on along the edge until it sees round
     the corner.  The mutation, a visit counted as a try at the whole cluster, gave up on the
-    corridors at 58.9 % (the benchmark's figure before the change)."""
+    corridors at 58.9 % (the benchmark's figure before the change), at the 0.2 m cells of
+    that time; at the 2D default since, 0.1 m, it still loses 15 points of coverage."""
     from volexplore.runner import run_exploration, scene_config
 
-    def run():
+    def run(cell=None):
         d = scene_config("hallway", None).to_dict()
         d["planner"]["kind"] = "frontier"
+        d["frontier_planner"]["cell"] = cell
         return run_exploration(Scene.load("hallway"), config_from_dict(d), scene_label="hallway", progress=False)
 
     out = run()
     assert out["coverage"] >= 0.95, out["stop_reason"]
     monkeypatch.setattr(FrontierPlanner, "_seen_from", lambda self, cell: np.ones(self.grid.shape, dtype=bool))
-    assert run()["coverage"] < 0.7
+    assert run()["coverage"] < 0.85
+    assert run(cell=0.2)["coverage"] < 0.7

@@ -129,8 +129,10 @@ def test_a_builtin_2d_scene_adds_nothing_to_the_library_defaults_but_its_scene()
         assert differ <= {"explore.map_log_every", "sensor.kind"}, (name, differ)  # kind: "row", as "auto" in 2D
         assert defaults["frontier"]["enabled"] and not environment_config(name).frontier.enabled
     assert defaults["planner"]["info_min"] == 200.0 and defaults["sensor"]["min_range"] == 0.1
+    assert defaults["frontier_planner"]["cell"] == 0.1
     volume = Config().for_mode(planar=False)
     assert volume.planner.info_min == 1.0 and volume.sensor.min_range == 0.5 and volume.planner.strict_clearance
+    assert volume.frontier_planner.cell == 0.2
 
 
 def test_the_default_step_budget_scales_with_the_bounds():

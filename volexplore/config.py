@@ -52,6 +52,10 @@ MODE_DEFAULTS = {
     "planner.info_min": {"2d": 200.0, "3d": 1.0},
     # The strict collision rule closes the narrowest doors of a 2D map at 5 cm voxels.
     "planner.strict_clearance": {"2d": False, "3d": True},
+    # The wavefront's cell: at 0.2 m a 2D door little wider than the robot has no cell centre
+    # that passes the collision rule, and rooms behind it are cut off (Intel seed 1: 74.2 %
+    # at 0.2 m, 97.3 % at 0.1 m; README, "Global exploration").  3D keeps 0.2 m (8x the cells).
+    "frontier_planner.cell": {"2d": 0.1, "3d": 0.2},
 }
 
 
@@ -266,7 +270,7 @@ class FrontierPlannerConfig:
     exploration (Yamauchi 1997; see :class:`volexplore.frontier.FrontierPlanner`), and the
     global layer of the information planners (``[frontier]``)."""
 
-    cell: float = 0.2  #: wavefront cell size, m
+    cell: float | None = None  #: wavefront cell size, m; default: 0.1 (2D), 0.2 (3D)
     min_cluster: int = 10  #: frontier voxels a cluster needs to be a goal
     reach: float = 0.5  #: known-free cells within this distance (per axis) of a cluster's voxels are its goal, m
     horizon: int = 3  #: depth of the primitive tree the robot drives by towards the goal
@@ -276,7 +280,7 @@ class FrontierPlannerConfig:
 
     def __post_init__(self) -> None:
         for name in ("cell", "reach"):
-            if not getattr(self, name) > 0:
+            if getattr(self, name) is not None and not getattr(self, name) > 0:
                 raise ConfigError(f"frontier_planner.{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("min_cluster", "horizon", "max_tries", "progress_steps"):
             if getattr(self, name) < 1:

@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 from scipy import ndimage
 
-from .config import Config, FrontierPlannerConfig
+from .config import Config, FrontierPlannerConfig, mode_default
 from .planner import Plan, PrimitiveTree, branch
 from .predictor import MeasurementPredictor
 from .robot import MotionPrimitive, full_turn
@@ -273,7 +273,8 @@ class FrontierPlanner:
         self.primitives = tree.primitives
         self.predictor = tree.predictor
         self.max_nodes = int(max_nodes)
-        self.grid = WavefrontGrid(tree.predictor, config.cell, tree.clearance, tree.planar)
+        self.grid = WavefrontGrid(tree.predictor, mode_default(config.cell, "frontier_planner.cell", tree.planar),
+                                  tree.clearance, tree.planar)
         self._sight = self.grid.sight(config.reach, tree.predictor.sensor)  # offsets a look-around sees
         self.tries = np.zeros(self.grid.shape, dtype=np.int64)  #: tries at the clusters with voxels in each cell
         self._turns: list[MotionPrimitive] = []  # the look-around on arrival still to execute
