@@ -287,14 +287,42 @@ def test_a_drive_that_keeps_the_robot_within_two_cells_is_hemmed_in():
     n = planner.config.progress_steps
     a, b = np.array([1.0, 0.0, 0.5]), np.array([1.2, 0.15, 0.5])
     for i in range(n):
-        planner._recent.append(a if i % 2 else b)
+        planner._recent.append(pose_from_xyz_yaw(*(a if i % 2 else b), 0.0))
         assert not planner._hemmed_in()  # too few replans to say
-    planner._recent.append(a)  # progress_steps replans after the first
+    planner._recent.append(pose_from_xyz_yaw(*a, 0.0))  # progress_steps replans after the first
     assert planner._hemmed_in()
     planner._recent.clear()
     for i in range(n + 1):  # a slow drive: 0.06 m a replan, 0.48 m in all
-        planner._recent.append(a + [0.06 * i, 0.0, 0.0])
+        planner._recent.append(pose_from_xyz_yaw(*(a + [0.06 * i, 0.0, 0.0]), 0.0))
     assert not planner._hemmed_in()
+
+
+def test_a_drive_that_comes_back_to_a_pose_cycles():
+    """Intel seed 5 (0.1 m cells) shuttled 0.5 m along one heading for 2900 steps between two
+    clusters: forward 0.5 m towards one, back 0.25 m twice towards the other, each nearest in
+    turn.  The per-goal progress count restarted at every switch, and the span is five cells,
+    so the robot was not hemmed in.  It comes back to a pose of two of its last
+    ``progress_steps`` drive replans: the drive went round the same cycle twice."""
+    import dataclasses
+
+    planner = FrontierPlanner(dataclasses.replace(Config().frontier_planner, cell=0.1), corridor_tree(0.0), 1000)
+    yaw = math.radians(54.2)
+    shuttle = [pose_from_xyz_yaw(24.11 + x * math.cos(yaw), 25.63 + x * math.sin(yaw), 0.5, math.degrees(yaw))
+               for x in (0.0, 0.25, 0.5)]
+    for pose in shuttle:
+        planner._recent.append(pose)
+        assert not planner._cycles() and not planner._hemmed_in()  # new poses so far
+    planner._recent.append(shuttle[0].copy())  # the forward 0.5 m: back where it was
+    assert not planner._cycles()  # once round: the map may show another way now
+    for pose in shuttle[1:] + shuttle[:1]:  # round again
+        planner._recent.append(pose.copy())
+    assert planner._cycles() and not planner._hemmed_in()
+    planner._recent.clear()
+    # A drive that makes progress, one that turns in place, and the same place at another
+    # heading (a turn on the way) do not cycle.
+    for i in range(planner._recent.maxlen):
+        planner._recent.append(pose_from_xyz_yaw(1.0 + 0.25 * max(0, i - 4), 0.0, 0.5, 45.0 * min(i, 4)))
+        assert not planner._cycles()
 
 
 # ---------------------------------------------------------------- exploration

@@ -38,6 +38,9 @@ from .predictor import MeasurementPredictor
 from .robot import MotionPrimitive, full_turn
 from .sensors import PinholeCamera
 
+#: cos(2 degrees): two headings this close are one (:meth:`FrontierPlanner._cycles`).
+_COS_2_DEG = math.cos(math.radians(2.0))
+
 #: Neighbour offsets of a cell (6-connected: the wavefront's steps).
 _FACES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
 
@@ -249,8 +252,9 @@ class FrontierPlanner:
     A visit is one try at the part of the cluster the look-around sees from there (a long
     cluster, a shadow edge whose near end the robot stands at, keeps its far part); a drive
     that gets no closer for ``progress_steps`` replans (or that keeps the robot within two
-    cells of where it stood ``progress_steps`` replans ago, whichever goals it heads for),
-    and a robot that cannot move, are a try at the whole cluster.  Tries are counted per wavefront cell of a cluster's
+    cells of where it stood ``progress_steps`` replans ago, or brings it back to a pose of
+    two of those replans, whichever goals it heads for), and a robot that cannot move, are
+    a try at the whole cluster.  Tries are counted per wavefront cell of a cluster's
     voxels; voxels whose cells have had ``max_tries`` tries are given up on, and a cluster
     with fewer than ``min_cluster`` voxels left is no candidate.  After tries, the candidates
     are ranked again in the same replan (the far part of a cluster tried around the robot
@@ -292,8 +296,9 @@ class FrontierPlanner:
         #: the last replan's goal: the target cluster's frontier cells and its viewpoints
         #: (the cells a look-around sees it from), for the recording
         self.goal = GoalView.empty()
-        # where the robot stood at its last drive replans: a drive that keeps it within two
-        # cells of where it was is hemmed in (it cycles between goals, or cannot get out)
+        # where the robot stood at its last drive replans (world from body): a drive that
+        # keeps it within two cells of where it was is hemmed in (it cannot get out), one
+        # that brings it back to two of those poses cycles (between goals)
         self._recent: deque[np.ndarray] = deque(maxlen=config.progress_steps + 1)
 
     def plan(self, T_world_body: np.ndarray) -> Plan:
@@ -323,7 +328,7 @@ class FrontierPlanner:
         if not self._candidates(cells, labels):
             return self._stop(root, "no frontier cluster left", t_start)
         cell = self.grid.cells(root[:3, 3])[0]
-        self._recent.append(root[:3, 3].copy())
+        self._recent.append(root.copy())
         step = self._drive(root, cell, cells, labels, t_start)
         if step is None and self._closed.any() and self._candidates(cells, labels):
             # Nothing reachable through the ways that stalled drives closed: they were closed
@@ -409,6 +414,7 @@ class FrontierPlanner:
                 self._target_size = float(size)
                 self._show(mask, goal)
                 self._turns = full_turn(self.primitives)
+                self._recent.clear()  # the turn ends where it began: no cycle
                 return self._plan(here.root[None], np.array([-1]), np.array([-1]), 0, self._turns.pop(0),
                                   float(size), here.t_start), True
             # Drive: the first primitive towards the tree node nearest the goal.
@@ -422,11 +428,12 @@ class FrontierPlanner:
             # than the primitives, so a way round can take a step back first.)
             dist = wavefront(here.free, goal)
             best = self.grid.nearest_node(here.node_poses, dist, leave_root=True)
-            stalled = self._no_progress >= c.progress_steps or self._hemmed_in()
+            stalled = self._no_progress >= c.progress_steps or self._hemmed_in() or self._cycles()
             if stalled:
                 # The drive stalled (no closer, or not two cells from where it stood
-                # ``progress_steps`` replans ago, whichever goals it headed for: a cycle between
-                # two goals, each step towards one bringing the other nearer, ends here too):
+                # ``progress_steps`` replans ago, or twice back at a pose of those, whichever
+                # goals it headed for: a cycle between two goals, each step towards one bringing
+                # the other nearer, ends here too):
                 # the wavefront's way on from here is not one the robot can
                 # take (a passage that narrowed in the map since it drove it, or one that
                 # needs a heading it cannot turn to there).  Close those cells.
@@ -516,7 +523,21 @@ class FrontierPlanner:
         ago, and has been at every replan since."""
         if len(self._recent) < self._recent.maxlen:
             return False
-        return max(float(np.linalg.norm(p - self._recent[0])) for p in self._recent) < 2.0 * self.grid.cell
+        first = self._recent[0][:3, 3]
+        return max(float(np.linalg.norm(p[:3, 3] - first)) for p in self._recent) < 2.0 * self.grid.cell
+
+    def _cycles(self) -> bool:
+        """The robot stands where it stood at two of its last ``progress_steps`` drive
+        replans (within 1 cm and 2 degrees of heading): its drives went round the same
+        cycle twice (once may be a way round that the map, changed since, now shows).
+        Intel seed 5 shuttled 0.5 m for 2900 steps between two clusters, forward 0.5 m
+        towards one, reversing 0.25 m twice towards the other, each goal nearest in turn
+        (the per-goal progress count restarts at every switch, and the span is more than
+        two cells)."""
+        now = self._recent[-1] if self._recent else None
+        return now is not None and sum(
+            np.linalg.norm(p[:3, 3] - now[:3, 3]) < 0.01 and p[:3, 0] @ now[:3, 0] > _COS_2_DEG
+            for p in list(self._recent)[:-1]) >= 2
 
     def _show(self, target: np.ndarray, viewpoints: np.ndarray) -> None:
         """Keep the cluster headed for and its viewpoints (cell masks) in :attr:`goal`."""
