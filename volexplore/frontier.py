@@ -534,10 +534,12 @@ class FrontierPlanner:
         towards one, reversing 0.25 m twice towards the other, each goal nearest in turn
         (the per-goal progress count restarts at every switch, and the span is more than
         two cells)."""
-        now = self._recent[-1] if self._recent else None
-        return now is not None and sum(
-            np.linalg.norm(p[:3, 3] - now[:3, 3]) < 0.01 and p[:3, 0] @ now[:3, 0] > _COS_2_DEG
-            for p in list(self._recent)[:-1]) >= 2
+        if not self._recent:
+            return False
+        *before, now = self._recent
+        returns = sum(np.linalg.norm(p[:3, 3] - now[:3, 3]) < 0.01 and p[:3, 0] @ now[:3, 0] > _COS_2_DEG
+                      for p in before)
+        return returns >= 2
 
     def _show(self, target: np.ndarray, viewpoints: np.ndarray) -> None:
         """Keep the cluster headed for and its viewpoints (cell masks) in :attr:`goal`."""
