@@ -35,6 +35,7 @@ def test_every_configured_kind_is_registered():
     ({"planner": {"kind": "rrt"}}, "planner.kind must be one of mi_tree, mi_greedy, frontier, nbv, got 'rrt'"),
     ({"frontier_planner": {"max_tries": 0}}, "frontier_planner.max_tries must be >= 1"),
     ({"frontier_planner": {"reach": -1.0}}, "frontier_planner.reach must be > 0"),
+    ({"frontier_planner": {"escape_nodes": -1}}, "frontier_planner.escape_nodes must be >= 0"),
     ({"nbv_planner": {"degressive_coeff": -0.1}}, "nbv_planner.degressive_coeff must be >= 0"),
     ({"nbv_planner": {"initial_iterations": 50, "cutoff_iterations": 10}}, "nbv_planner: need 1 <= initial_iterations"),
     ({"nbv_planner": {"gain_stride": 0}}, "nbv_planner.gain_stride must be >= 1"),
@@ -323,6 +324,76 @@ def test_a_drive_that_comes_back_to_a_pose_cycles():
     for i in range(planner._recent.maxlen):
         planner._recent.append(pose_from_xyz_yaw(1.0 + 0.25 * max(0, i - 4), 0.0, 0.5, 45.0 * min(i, 4)))
         assert not planner._cycles()
+
+
+def test_a_finer_tree_finds_the_way_out_that_the_overlap_pruning_cells_cut():
+    """Intel seed 9 turned left and right in place for 400 steps in a corner: its way out
+    needed a heading 13 degrees off those its 46-degree turns reach from there, and at the
+    overlap pruning's cells (0.2 m, 30 degrees) the tree merged the poses from which a
+    back-and-turn gets there.  Here: a round room 0.45 m in radius, the robot in its
+    middle, and a corridor barely wider than the robot leaving it 2 degrees off the robot's
+    heading.  No node of the tree gets closer to the corridor's far end; a finer tree (half
+    the cells, a full turn deeper) does, and the robot follows it out.  The mutation (no
+    finer tree, ``escape_nodes = 0``) stays in the room."""
+    import dataclasses
+
+    prims = differential_drive_primitives([-0.25, 0.0, 0.5], [-0.8, 0.0, 0.8], 1.0)
+    root = pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.0)
+
+    def room_planner(escape_nodes):
+        tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3, slice_height=0.5)
+        axis = np.array([math.cos(math.radians(2.0)), math.sin(math.radians(2.0)), 0.0])
+        tsdf.mark_free(np.array([0.0, 0.0, 0.5]) + np.linspace(0.0, 3.0, 61)[:, None] * axis, 0.22)
+        tsdf.mark_free(np.array([[0.0, 0.0, 0.5]]), 0.45)
+        bounds = (np.array([-4.0, -4.0, 0.0]), np.array([4.0, 4.0, 1.0]))
+        pred = MeasurementPredictor(tsdf, vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
+        tree = PrimitiveTree(Config().planner, prims, pred, 0.2, planar=True)
+        config = dataclasses.replace(Config().frontier_planner, look_around=False, cell=0.1,
+                                     escape_nodes=escape_nodes)
+        return FrontierPlanner(config, tree, 1000)
+
+    planner = room_planner(2000)
+    nodes, _, _ = planner.tree.grow(root, planner.config.horizon + 8, 2000)
+    assert np.linalg.norm(nodes[:, :2, 3], axis=1).max() <= 0.5 + 1e-9  # the trap at the pruning's cells
+    end = drive(planner, root, 120)
+    assert len(planner.ways_out) >= 1 and np.linalg.norm(end[:2, 3]) > 2.5  # down the corridor
+    end = drive(room_planner(0), root, 120)
+    assert np.linalg.norm(end[:2, 3]) <= 0.5 + 1e-9
+
+
+def test_turns_in_place_reach_the_one_heading_a_narrow_neck_admits(monkeypatch):
+    """Intel seed 2 stood for its last 1400 steps where only one heading let it move: 11
+    left turns away, since 8 turns of 0.8 rad are 367 degrees, and the tree's 30-degree
+    heading cells keep only the first of the headings 6.7 degrees apart.  Here the robot
+    stands where only turns are admissible, and the one way on is a neck barely wider than
+    the robot, 8 degrees off its heading, into a room.  Turns in place and a motion into
+    the neck (4 turns and reversing, then 7 turns and reversing while turning) get it into
+    the room; the mutation (no turning out) stays where it stands."""
+    import dataclasses
+
+    import volexplore.frontier as frontier
+    prims = differential_drive_primitives([-0.25, 0.0, 0.5], [-0.8, 0.0, 0.8], 1.0)
+    root = pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.0)
+
+    def neck_planner():
+        tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3, slice_height=0.5)
+        axis = np.array([math.cos(math.radians(8.0)), math.sin(math.radians(8.0)), 0.0])
+        tsdf.mark_free(np.array([0.0, 0.0, 0.5]) + np.linspace(0.0, 0.8, 17)[:, None] * axis, 0.22)
+        tsdf.mark_free(np.array([[0.0, 0.0, 0.5]]), 0.24)
+        tsdf.mark_free(np.array([0.0, 0.0, 0.5])[None] + 1.7 * axis[None], 1.0)
+        bounds = (np.array([-4.0, -4.0, 0.0]), np.array([4.0, 4.0, 1.0]))
+        pred = MeasurementPredictor(tsdf, vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
+        tree = PrimitiveTree(Config().planner, prims, pred, 0.2, planar=True)
+        return FrontierPlanner(dataclasses.replace(Config().frontier_planner, look_around=False, cell=0.1), tree, 1000)
+
+    planner = neck_planner()
+    nodes, _, _ = planner._finer.grow(root, planner.config.horizon + 8, 2000)
+    assert np.allclose(nodes[:, :3, 3], root[:3, 3])  # only turns, even at the finer cells
+    end = drive(planner, root, 60)
+    assert np.linalg.norm(end[:2, 3]) > 1.0  # in the room
+    monkeypatch.setattr(frontier.FrontierPlanner, "_turn_out", lambda self, root, dist: [])
+    end = drive(neck_planner(), root, 60)
+    assert np.linalg.norm(end[:2, 3]) < 1e-9
 
 
 # ---------------------------------------------------------------- exploration

@@ -277,8 +277,15 @@ class FrontierPlannerConfig:
     max_tries: int = 3  #: a cluster is dropped after this many tries (arrived and looked around, or stuck)
     progress_steps: int = 8  #: a drive that gets no closer along the wavefront for this many steps is a try
     look_around: bool = True  #: a full turn in place on arrival at a cluster
+    #: where no node of the drive's tree gets closer to the goal, a finer tree (half the
+    #: overlap-pruning cells) a full turn deeper, of at most this many nodes, else turns in
+    #: place, look for a way on, and the robot follows it
+    #: (:meth:`volexplore.frontier.FrontierPlanner._escape`); 0: neither
+    escape_nodes: int = 2000
 
     def __post_init__(self) -> None:
+        if self.escape_nodes < 0:
+            raise ConfigError(f"frontier_planner.escape_nodes must be >= 0, got {self.escape_nodes!r}")
         for name in ("cell", "reach"):
             if getattr(self, name) is not None and not getattr(self, name) > 0:
                 raise ConfigError(f"frontier_planner.{name} must be > 0, got {getattr(self, name)!r}")

@@ -23,6 +23,7 @@ Only the map is read.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections import deque
@@ -245,7 +246,10 @@ class FrontierPlanner:
     closer (the heading orders only equally near nodes); where only turns in place are
     admissible within the horizon, or the wavefront from the robot hardly leaves the tree's
     own cells (a narrow spot that only motions link to the rest), the tree grows a full
-    turn deeper.  A drive that stalls closes the wavefront's way on from the robot's
+    turn deeper; where no node of the tree gets closer, a finer tree (half the overlap
+    pruning's cells, a full turn deeper, at most ``escape_nodes`` nodes), else up to four
+    full turns in place before one motion, look for a way on, and the robot follows the way
+    found to its end (:meth:`_escape`).  A drive that stalls closes the wavefront's way on from the robot's
     cell (cells no tree node reaches), so that the next goal is routed round.  On arrival
     (the robot's cell is a goal cell) it turns a full circle in place (Yamauchi's sensor
     sweep), unless it has already turned within ``reach`` of here (it saw what it could).
@@ -282,6 +286,14 @@ class FrontierPlanner:
         self._sight = self.grid.sight(config.reach, tree.predictor.sensor)  # offsets a look-around sees
         self.tries = np.zeros(self.grid.shape, dtype=np.int64)  #: tries at the clusters with voxels in each cell
         self._turns: list[MotionPrimitive] = []  # the look-around on arrival still to execute
+        self._escaping: list[MotionPrimitive] = []  # the rest of the way out that the finer tree found
+        # the finer tree that looks for a way out where the drive's tree gets no closer
+        self._finer = PrimitiveTree(dataclasses.replace(
+            tree.config, prune_distance=tree.config.prune_distance / 2.0,
+            prune_angle_deg=tree.config.prune_angle_deg / 2.0), tree.primitives, tree.predictor, tree.clearance,
+            tree.planar)
+        #: (motions, how) of each way on found where the drive's tree had none (:meth:`_escape`)
+        self.ways_out: list[tuple[int, str]] = []
         self._target = np.zeros(self.grid.shape, dtype=bool)  # cells of the cluster being visited
         self._closest = math.inf  # the nearest the drive to the target has come (cells)
         self._no_progress = 0
@@ -319,6 +331,12 @@ class FrontierPlanner:
                 self._looked[tuple(cell)] = True
                 self._tried(self._target & self._seen_from(cell), "looked around at a viewpoint, it stays")
             return self._plan(root[None], np.array([-1]), np.array([-1]), 0, step, self._target_size, t_start)
+        # Follow the way out that the finer tree found, while its next motion stays admissible.
+        if self._escaping:
+            step = self._escaping.pop(0)
+            if self.tree.admits(root, step):
+                return self._plan(root[None], np.array([-1]), np.array([-1]), 0, step, self._target_size, t_start)
+            self._escaping = []
         # Clusters: connected frontier voxels, large enough, not given up on.
         tsdf = self.predictor.tsdf
         frontiers = tsdf.frontiers(self.predictor.lo, self.predictor.hi)
@@ -438,6 +456,17 @@ class FrontierPlanner:
                 # take (a passage that narrowed in the map since it drove it, or one that
                 # needs a heading it cannot turn to there).  Close those cells.
                 self._close_way_on(here.cell, dist, here.tree)
+            if not stalled and best > 0 and c.escape_nodes and not self._closer(here.node_poses, best, dist):
+                # No node gets closer: the tree's overlap-pruning cells may cut the way on
+                # (a passage that needs a heading between those the tree keeps).  A finer
+                # tree, else turns in place, look for one; the robot follows it to its end.
+                way, how = self._escape(here.root, dist)
+                if way:
+                    self._show(mask, goal)
+                    self._target_size, self._escaping = float(size), way[1:]
+                    self.ways_out.append((len(way), how))
+                    return self._plan(here.root[None], np.array([-1]), np.array([-1]), 0, way[0], float(size),
+                                      here.t_start), True
             if best == 0 or stalled:
                 # unreached: the robot cannot move, or the drive stalled
                 self._tried(mask, "the drive to it stalled" if stalled else "no motion gets closer to it")
@@ -449,6 +478,62 @@ class FrontierPlanner:
             self._show(mask, goal)
             return self._plan(here.node_poses, here.parent, here.prim, best, step, float(size), here.t_start), True
         return None, int(self.tries.sum()) > tries
+
+    def _closer(self, node_poses: np.ndarray, node: int, dist: np.ndarray) -> bool:
+        """Whether ``node`` is nearer the goal along ``dist`` than the root."""
+        cells = self.grid.cells(node_poses[[0, node], :3, 3])
+        return bool(dist[tuple(cells[1])] < dist[tuple(cells[0])])
+
+    def _escape(self, root: np.ndarray, dist: np.ndarray) -> tuple[list[MotionPrimitive], str]:
+        """A way on from ``root`` towards the goal along ``dist``, where the drive's tree
+        has none, and how it was found: the primitives to the node nearest the goal of a
+        finer tree (half the overlap-pruning cells, ``horizon`` plus a full turn deep, at
+        most ``escape_nodes`` nodes), else turns in place and one motion
+        (:meth:`_turn_out`); empty where neither gets closer than the root.
+
+        The tree's cells cut such ways: a full turn of the primitives is not 360 degrees
+        (8 x 0.8 rad is 367), so the headings that k turns reach from a pose are 6.7 degrees
+        apart after every eighth turn, and the pruning's 30-degree cells keep only the first
+        of them.  Intel seed 9 turned left and right for 400 steps in a corner whose way out
+        needed a heading 13 degrees off those the tree kept; at half the cells an 11-deep
+        tree of 416 nodes gets out (backing and turning).  Intel seed 2 stood 1400 steps
+        where only one heading, 11 left turns away, let it move."""
+        depth = self.config.horizon + len(full_turn(self.primitives))
+        node_poses, parent, prim = self._finer.grow(root, depth, self.config.escape_nodes)
+        best = self.grid.nearest_node(node_poses, dist, leave_root=True)
+        if best > 0 and self._closer(node_poses, best, dist):
+            return [self.primitives[prim[k]] for k in branch(parent, best)], "the finer tree"
+        return self._turn_out(root, dist), "turns in place"
+
+    def _turn_out(self, root: np.ndarray, dist: np.ndarray) -> list[MotionPrimitive]:
+        """The fewest turns in place (one way, at most four full turns) after which one
+        motion that moves the robot is admissible and ends nearer the goal along ``dist``
+        than ``root``, and that motion; empty where there is none."""
+        turns = [p for p in self.primitives if p.length == 0.0 and p.omega[2] != 0.0]
+        moves = np.array([p.length > 0.0 for p in self.primitives])
+        most = 4 * len(full_turn(self.primitives))
+        if not turns or not most:
+            return []
+        here = dist[tuple(self.grid.cells(root[:3, 3])[0])]
+        # Stage: the headings k = 1..most turns reach, each way (world from body).
+        headed = []
+        for turn in turns:
+            pose = root
+            for _ in range(most):
+                pose = turn.poses(pose, 1)[-1]
+                headed.append(pose)
+        headed = np.stack(headed)
+        # Stage: from each, the admissible motions that end nearer the goal.
+        end, ok = self.tree.admissible(headed, root[:3, 3])
+        nearer = dist[tuple(self.grid.cells(end[..., :3, 3].reshape(-1, 3)).T)].reshape(ok.shape) < here
+        good = ok & moves[None, :] & nearer
+        if not good.any():
+            return []
+        k = np.arange(len(headed)) % most + 1  # turns before the motion
+        rows = np.flatnonzero(good.any(axis=1))
+        row = rows[np.argmin(k[rows])]  # the first of the fewest
+        turn = turns[row // most]
+        return [turn] * int(k[row]) + [self.primitives[int(np.flatnonzero(good[row])[0])]]
 
     def _tour(self, ranked: list, here: Replan) -> list:
         """``ranked`` (distance, size, cluster mask, viewpoint mask) in the order of the
@@ -508,8 +593,9 @@ class FrontierPlanner:
 
     def interrupt(self) -> None:
         """Another planner chose this step (the tree found enough to see): a look-around on
-        arrival still under way is void (the visit is not counted)."""
+        arrival still under way is void (the visit is not counted), and so is a way out."""
         self._turns = []
+        self._escaping = []
 
     def _close_way_on(self, cell: np.ndarray, dist: np.ndarray, tree: np.ndarray) -> None:
         """Close the neighbours of ``cell`` closer to the goal along ``dist`` that no tree

@@ -133,6 +133,12 @@ class PrimitiveTree:
             ok &= tilt <= c.max_tilt_deg
         return end, ok
 
+    def admits(self, T_world_body: np.ndarray, primitive: MotionPrimitive) -> bool:
+        """Whether ``primitive`` is admissible from ``T_world_body`` (world from body), the
+        robot standing there."""
+        _, ok = self.admissible(np.asarray(T_world_body, dtype=np.float64)[None], T_world_body[:3, 3])
+        return bool(ok[0, self.primitives.index(primitive)])
+
     def expand(self, parents: np.ndarray, poses: list[np.ndarray], seen: set) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Children of ``parents`` (indices into ``poses``, ``poses[0]`` the root): (parent
         ids, primitive ids, end poses), admissible and in pose cells not in ``seen`` (which

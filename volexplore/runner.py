@@ -140,14 +140,14 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
         if recorder:
             recorder.log_scene(np.asarray(scene.mesh.vertices), np.asarray(scene.mesh.triangles))
 
-        given_up_logged = [0]
+        logged = [0, 0]  # the global layer's give-ups and ways out logged so far
 
         def on_step(rec: StepRecord, plan: Plan | None, depth: np.ndarray) -> None:
             trajectory.append(rec.T_world_body[:3, 3].copy())
             bar.update(rec)
             if recorder:
                 _log_step(recorder, explorer, rec, plan, depth, np.array(trajectory))
-                _log_goal(recorder, explorer, rec, given_up_logged)
+                _log_goal(recorder, explorer, rec, logged)
             if rec.step % config.explore.map_log_every == 0:
                 evaluate(rec.step)
 
@@ -257,9 +257,9 @@ def _log_map(recorder: Recorder, explorer: Explorer, step: int) -> None:
     recorder.log_frontiers(frontiers, cluster_frontiers(frontiers, tsdf.voxel_size))
 
 
-def _log_goal(recorder: Recorder, explorer: Explorer, rec: StepRecord, given_up_logged: list[int]) -> None:
-    """The global layer's goal on the steps it chose (empty on the tree's), and each
-    give-up on a cluster with its reason."""
+def _log_goal(recorder: Recorder, explorer: Explorer, rec: StepRecord, logged: list[int]) -> None:
+    """The global layer's goal on the steps it chose (empty on the tree's), each give-up on
+    a cluster with its reason, and each way on found where the drive's tree had none."""
     goals = explorer.agent.global_goals
     if goals is None:
         return
@@ -267,9 +267,13 @@ def _log_goal(recorder: Recorder, explorer: Explorer, rec: StepRecord, given_up_
         recorder.log_goal(goals.goal.target, goals.goal.viewpoints, goals.goal.tour)
     else:
         recorder.log_goal(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
-    for cells, reason in goals.given_up[given_up_logged[0]:]:
+    for cells, reason in goals.given_up[logged[0]:]:
         recorder.log_text(f"global layer: gave up on {cells} frontier cells ({reason})")
-    given_up_logged[0] = len(goals.given_up)
+    logged[0] = len(goals.given_up)
+    for motions, how in goals.ways_out[logged[1]:]:
+        recorder.log_text(f"global layer: no motion of the drive's tree got closer; {how} found a way on "
+                          f"of {motions} motions")
+    logged[1] = len(goals.ways_out)
 
 
 def _log_step(recorder: Recorder, explorer: Explorer, rec: StepRecord, plan: Plan | None, depth: np.ndarray,
