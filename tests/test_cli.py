@@ -34,6 +34,10 @@ def test_explore_2d_writes_recording_summary_and_map(tmp_path):
     rec = read_recording(rrd)
     assert rec.complete and rec.config["config"]["seed"] == 3
     assert len(rec.metrics["entropy"].values) == 7
+    # where each planning step's time went, and what branch-and-bound skipped (issue 12)
+    for name in ("plan_expand_s", "plan_depths_s", "plan_band_s", "plan_values_s", "nodes_pruned"):
+        assert len(rec.metrics[name].values) == len(data["plan_time_s"])
+    assert all(rec.metrics["nodes_pruned"].values < rec.metrics["tree_nodes"].values)
     assert data["min_clearance_m"] >= 0.2 - 0.025  # ground truth: radius less half a voxel (2D)
 
 

@@ -150,6 +150,19 @@ def test_branch_and_bound_returns_the_exhaustive_best_first_step(seed):
     assert visited_bb <= visited_ex
 
 
+def test_a_plan_says_where_its_time_went():
+    """Each stage of a planning step (the tree's expansion with the collision rule, depth
+    prediction, band measurements, path values) is timed; together they are the step less
+    its bookkeeping, and the prediction's time is the depths' and the band's."""
+    ex = explorer_after(2, 4)
+    plan = ex.agent.planner.plan(ex.T_world_body)
+    stages = plan.stage_times_s
+    assert set(stages) == {"expand", "depths", "band", "values"}
+    assert all(t > 0.0 for t in stages.values())
+    assert sum(stages.values()) <= plan.plan_time_s
+    assert plan.predict_time_s == stages["depths"] + stages["band"]
+
+
 def test_horizon_extends_while_information_is_below_info_min():
     ex = explorer_after(0, 3)
     prims = ex.agent.planner.primitives

@@ -1,5 +1,8 @@
-"""Planning speed: median planning step time, tree size and predicted voxel
-measurements per second, for the 2D Intel map and for 3D on the office.
+"""Planning speed: median planning step time, tree size, the nodes whose path values
+branch-and-bound skipped, and predicted voxel measurements per second, for the 2D Intel
+map and for 3D on the office; then where a step's time goes (the share of each stage:
+the tree's expansion with the collision rule, depth prediction, band measurements, path
+values).
 
 Each scene is first explored for a number of steps (so that the map is a real,
 partial one), then the planner's own timings are collected over the next steps.
@@ -46,9 +49,14 @@ def bench(name: str, warmup: int, steps: int) -> dict:
         "steps": len(plans),
         "median_plan_ms": 1000 * statistics.median(p.plan_time_s for p in plans),
         "median_nodes": statistics.median(p.num_nodes for p in plans),
+        # every node's view is predicted; branch-and-bound skips only the values of some
+        "median_pruned": statistics.median(p.num_nodes - p.visited for p in plans),
         "median_horizon": statistics.median(p.horizon for p in plans),
         "meas_per_s": sum(p.num_measurements for p in plans) / sum(p.predict_time_s for p in plans),
         "sensor": f"{explorer.agent.predictor.rays.shape[0]} rays",
+        # where a planning step's time goes: each stage's share of the summed plan times
+        "shares": {stage: sum(p.stage_times_s[stage] for p in plans) / sum(p.plan_time_s for p in plans)
+                   for stage in plans[0].stage_times_s},
     }
 
 
@@ -57,12 +65,18 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=40, help="exploration steps before timing")
     parser.add_argument("--steps", type=int, default=20, help="planning steps timed")
     args = parser.parse_args()
-    print(f"{'scene':>8} {'mode':>4} {'steps':>5} {'median plan ms':>14} {'tree nodes':>10} {'horizon':>7} "
-          f"{'predicted voxel meas/s':>22} {'planning sensor':>16}")
-    for name in ("intel", "office"):
-        r = bench(name, args.warmup, args.steps)
+    print(f"{'scene':>8} {'mode':>4} {'steps':>5} {'median plan ms':>14} {'tree nodes':>10} {'pruned':>6} "
+          f"{'horizon':>7} {'predicted voxel meas/s':>22} {'planning sensor':>16}")
+    results = [bench(name, args.warmup, args.steps) for name in ("intel", "office")]
+    for r in results:
         print(f"{r['scene']:>8} {r['mode']:>4} {r['steps']:>5} {r['median_plan_ms']:14.1f} {r['median_nodes']:10.0f} "
-              f"{r['median_horizon']:7.0f} {r['meas_per_s']:22.3g} {r['sensor']:>16}")
+              f"{r['median_pruned']:6.0f} {r['median_horizon']:7.0f} {r['meas_per_s']:22.3g} {r['sensor']:>16}")
+    print("\nwhere a planning step's time goes (share of the summed plan times):")
+    stages = list(results[0]["shares"])
+    print(f"{'scene':>8} " + " ".join(f"{s:>8}" for s in stages + ["other"]))
+    for r in results:
+        shares = [r["shares"][s] for s in stages]
+        print(f"{r['scene']:>8} " + " ".join(f"{100 * x:7.1f}%" for x in shares + [1.0 - sum(shares)]))
     print("targets: 2D <= 50 ms (horizon 3); 3D <= 1000 ms with >= 100 nodes; >= 5e6 predicted voxel meas/s in 3D")
 
 

@@ -48,3 +48,7 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
     .venv/bin/python -m pip install -q -e ".[test]"
     echo "$want" > "$stamp"
 fi
+
+# Compile the numba kernels into their cache now, two halves at once, instead of in the
+# first command (a few seconds when the cache is already warm).
+.venv/bin/python tools/warmup.py

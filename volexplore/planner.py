@@ -50,6 +50,9 @@ class Plan:
     visited: int  #: nodes whose path value was evaluated
     primitive: np.ndarray  #: (N,) index of the primitive that leads to each node, -1 for the root
     stop_reason: str = ""  #: why ``first_step`` is None, where the planner says (e.g. no frontier cluster left)
+    #: seconds per stage of the tree planner's step: "expand" (eq. 2 and the collision rule),
+    #: "depths" (eq. 12-13), "band" (eq. 14), "values" (eq. 21-22 with branch-and-bound)
+    stage_times_s: dict = field(default_factory=dict)
 
     @property
     def num_nodes(self) -> int:
@@ -219,12 +222,14 @@ class TreePlanner:
         offsets = [np.zeros(2, dtype=np.int64)]  # the root has no view
         keys, prior, meas, gain = [], [], [], [np.zeros(1)]
         n_meas = 0
-        t_predict = 0.0
+        stages = dict.fromkeys(("expand", "depths", "band", "values"), 0.0)
         horizon = c.horizon
         built = 0
         while True:
             while built < horizon and len(open_nodes) and len(poses) < c.max_nodes:
+                t0 = time.perf_counter()
                 par, mi, child = self.tree.expand(open_nodes, poses, seen)
+                stages["expand"] += time.perf_counter() - t0
                 child = child[: max(0, c.max_nodes - len(poses))]
                 par, mi = par[: len(child)], mi[: len(child)]
                 built += 1
@@ -235,16 +240,18 @@ class TreePlanner:
                 level.extend([built] * len(child))
                 open_nodes = np.arange(first_new, len(poses), dtype=np.int64)
                 if len(child):
-                    t0 = time.perf_counter()
                     views = self.predictor.predict(child @ self.T_body_sensor)
-                    t_predict += time.perf_counter() - t0
+                    stages["depths"] += views.depth_time_s
+                    stages["band"] += views.band_time_s
                     offsets.append(views.offsets[1:] + n_meas)
                     n_meas += views.num_measurements
                     keys.append(views.keys)
                     prior.append(views.prior_var)
                     meas.append(views.meas_precision)
                     gain.append(views.gain)
+            t0 = time.perf_counter()
             values, best, visited = self._evaluate(parent, level, offsets, keys, prior, meas, gain, built)
+            stages["values"] += time.perf_counter() - t0
             best_value = float(values[best]) if best > 0 else 0.0
             if best_value > self.info_min or horizon >= c.max_horizon or not len(open_nodes) \
                     or len(poses) >= c.max_nodes:
@@ -255,7 +262,8 @@ class TreePlanner:
         node_poses = np.stack(poses)
         first = self.primitives[prim[path[0]]] if path else None
         return Plan(first, best_value, node_poses[[0] + path], node_poses, parent_a, values, horizon, n_meas,
-                    t_predict, time.perf_counter() - t_start, visited, np.asarray(prim, dtype=np.int64))
+                    stages["depths"] + stages["band"], time.perf_counter() - t_start, visited,
+                    np.asarray(prim, dtype=np.int64), stage_times_s=stages)
 
     def _evaluate(self, parent, level, offsets, keys, prior, meas, gain, max_level):
         n = len(parent)

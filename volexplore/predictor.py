@@ -12,6 +12,7 @@ the view would touch (eq. 14).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +42,8 @@ class PredictedViews:
     prior_var: np.ndarray
     meas_precision: np.ndarray
     gain: np.ndarray  # (V,) information of each view on its own (eq. 21, 22 with T = 1)
+    depth_time_s: float = 0.0  #: the predicted depths' share of the call (eq. 12-13)
+    band_time_s: float = 0.0  #: the band measurements' share (eq. 14), packing included
 
     @property
     def num_measurements(self) -> int:
@@ -98,12 +101,14 @@ class MeasurementPredictor:
             self.refresh()
         poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 4, 4)
         view, t = self._view, self.tsdf
+        t0 = time.perf_counter()
         layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
         depth, kind, factors, normals, blocks, num_blocks = P.predict_depths(
             self.kind, self.params, self.rays, poses, view.key_origin, view.table, view.block_free,
             view.block_resolution, view.voxel_size, view.mean, view.precision, view.state, self.lo, self.hi,
             self.sensor.min_range, self.sensor.max_range, t.trunc_pos, t.trunc_neg, t.normal_corrected,
             t.incidence_floor, layer_z, self.block_lo, self.block_n, self.max_blocks)
+        t1 = time.perf_counter()
         # Each view may write at most every voxel of its blocks: the result is allocated for
         # that bound (its pages are only touched where measurements land).
         bound = np.zeros(len(poses) + 1, dtype=np.int64)
@@ -126,7 +131,8 @@ class MeasurementPredictor:
             offsets[a + 1:b + 1] += offsets[a]
             P.pack(local, counts, *self._work, offsets[a:b], keys, prior, meas)
         total = int(offsets[-1])
-        return PredictedViews(depth, kind, offsets, keys[:total], prior[:total], meas[:total], gain)
+        return PredictedViews(depth, kind, offsets, keys[:total], prior[:total], meas[:total], gain,
+                              t1 - t0, time.perf_counter() - t1)
 
     def visible_unknown(self, poses: np.ndarray, stride: int = 1) -> np.ndarray:
         """The number of unknown voxels each view from ``poses`` (V, 4, 4) world-from-sensor
