@@ -286,7 +286,7 @@ class FrontierPlanner:
         self._sight = self.grid.sight(config.reach, tree.predictor.sensor)  # offsets a look-around sees
         self.tries = np.zeros(self.grid.shape, dtype=np.int64)  #: tries at the clusters with voxels in each cell
         self._turns: list[MotionPrimitive] = []  # the look-around on arrival still to execute
-        self._escaping: list[MotionPrimitive] = []  # the rest of the way out that the finer tree found
+        self._escaping: list[MotionPrimitive] = []  # the rest of the way on that _escape found
         # the finer tree that looks for a way out where the drive's tree gets no closer
         self._finer = PrimitiveTree(dataclasses.replace(
             tree.config, prune_distance=tree.config.prune_distance / 2.0,
@@ -330,12 +330,12 @@ class FrontierPlanner:
                 cell = self.grid.cells(root[:3, 3])[0]
                 self._looked[tuple(cell)] = True
                 self._tried(self._target & self._seen_from(cell), "looked around at a viewpoint, it stays")
-            return self._plan(root[None], np.array([-1]), np.array([-1]), 0, step, self._target_size, t_start)
+            return self._in_place(root, step, self._target_size, t_start)
         # Follow the way out that the finer tree found, while its next motion stays admissible.
         if self._escaping:
             step = self._escaping.pop(0)
             if self.tree.admits(root, step):
-                return self._plan(root[None], np.array([-1]), np.array([-1]), 0, step, self._target_size, t_start)
+                return self._in_place(root, step, self._target_size, t_start)
             self._escaping = []
         # Clusters: connected frontier voxels, large enough, not given up on.
         tsdf = self.predictor.tsdf
@@ -433,8 +433,7 @@ class FrontierPlanner:
                 self._show(mask, goal)
                 self._turns = full_turn(self.primitives)
                 self._recent.clear()  # the turn ends where it began: no cycle
-                return self._plan(here.root[None], np.array([-1]), np.array([-1]), 0, self._turns.pop(0),
-                                  float(size), here.t_start), True
+                return self._in_place(here.root, self._turns.pop(0), float(size), here.t_start), True
             # Drive: the first primitive towards the tree node nearest the goal.
             if not (mask & self._target).any():
                 self._target, self._closest, self._no_progress = mask, math.inf, 0
@@ -465,8 +464,7 @@ class FrontierPlanner:
                     self._show(mask, goal)
                     self._target_size, self._escaping = float(size), way[1:]
                     self.ways_out.append((len(way), how))
-                    return self._plan(here.root[None], np.array([-1]), np.array([-1]), 0, way[0], float(size),
-                                      here.t_start), True
+                    return self._in_place(here.root, way[0], float(size), here.t_start), True
             if best == 0 or stalled:
                 # unreached: the robot cannot move, or the drive stalled
                 self._tried(mask, "the drive to it stalled" if stalled else "no motion gets closer to it")
@@ -660,8 +658,12 @@ class FrontierPlanner:
         return Plan(step, value, node_poses[path], node_poses, parent, np.full(len(parent), np.nan),
                     len(path) - 1, 0, 0.0, time.perf_counter() - t_start, len(parent), prim)
 
+    def _in_place(self, root: np.ndarray, step: MotionPrimitive | None, value: float, t_start: float) -> Plan:
+        """A plan of one step from ``root`` without a tree (a queued turn or way on)."""
+        return self._plan(root[None], np.array([-1]), np.array([-1]), 0, step, value, t_start)
+
     def _stop(self, root: np.ndarray, reason: str, t_start: float) -> Plan:
-        plan = self._plan(root[None], np.array([-1]), np.array([-1]), 0, None, 0.0, t_start)
+        plan = self._in_place(root, None, 0.0, t_start)
         plan.stop_reason = reason
         return plan
 
