@@ -46,9 +46,10 @@ def test_the_drive_prefers_a_node_nearer_the_goal_to_a_turn_that_faces_it():
     assert grid.nearest_node(np.stack([root, level, turned]), dist, leave_root=True) == 2
 
 
-def _wedge_layer():
+def _wedge_layer(config=None):
     """The scene of the first global-layer test: a seen wedge ahead (+x) of a robot at the
-    origin, unseen space 2 m out; the robot faces away from it."""
+    origin, unseen space 2 m out; the robot faces away from it.  ``config``: the layer's
+    (default: the library's)."""
     row = vx.RowSensor(121, 120.0, min_range=0.1, max_range=2.0)
     tsdf = vx.GaussianTSDF(0.05, trunc_pos=0.3, slice_height=0.5)
     T_body = pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.0)
@@ -57,7 +58,7 @@ def _wedge_layer():
     bounds = (np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 1.0]))
     pred = MeasurementPredictor(tsdf, vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
     prims = differential_drive_primitives([0.0, 0.5], [-0.8, 0.0, 0.8], 1.0)
-    return build_global_goals(Config(), pred, prims, planar=True), pose_from_xyz_yaw(0.0, 0.0, 0.5, np.pi)
+    return build_global_goals(config or Config(), pred, prims, planar=True), pose_from_xyz_yaw(0.0, 0.0, 0.5, np.pi)
 
 
 def test_global_layer_turns_the_robot_towards_the_frontier_behind_it():
@@ -213,3 +214,60 @@ def test_the_run_ends_when_no_cluster_is_reachable_and_the_map_stops_growing():
     assert decisions[2].stop_reason == ("no reachable frontier cluster left, and the map did not grow in 3 steps")
     agent.seen_cells.append(2000)  # the map grows again: the count starts over
     assert agent.next_motion(T).primitive is turn
+
+
+def test_a_small_cluster_is_a_goal_only_where_its_look_around_reveals_enough():
+    """``frontier_planner.min_reveal``: once no cluster of ``min_cluster`` voxels is left, a
+    smaller one is a goal where the look-around on arrival would reveal ``min_reveal`` m^2
+    of unseen space (Intel seed 2 left the south-east room unexplored: the door, seen only
+    at a grazing angle, left a cluster of 9 voxels).  The wedge's cluster, made "small" by a
+    large ``min_cluster``, reveals the unseen space beyond it: it is a goal at 1 m^2, and none
+    (the run is over) at 0 (the default) or above what it reveals.  The area is the
+    volumetric gain of the best heading, checked against a count by hand of the unseen
+    lattice voxels in that heading's field of view (nothing occludes in the wedge)."""
+    import math
+
+    from volexplore.config import config_from_dict
+    from volexplore.frontier import Replan
+
+    def layer(min_reveal):
+        return _wedge_layer(config_from_dict({"frontier_planner": {"min_cluster": 10_000, "min_reveal": min_reveal}}))
+
+    goals, facing_away = layer(1.0)
+    plan = goals.plan(facing_away)
+    assert plan.first_step is not None and plan.stop_reason == ""
+    assert len(goals.goal.target) > 0 and goals.goal.target[:, 0].max() > 1.5  # the wedge's far edge
+    for off in (0.0, 1e4):  # the default (never), and above what it reveals
+        goals, facing_away = layer(off)
+        assert goals.plan(facing_away).stop_reason == "no frontier cluster left", off
+
+    # The revealed area, by hand: the best of the look-around's headings at the viewpoint.
+    goals, facing_away = layer(1.0)
+    cell = goals.grid.cells(np.array([1.85, 0.05, 0.5]))[0]  # a viewpoint cell by the wedge's edge
+    goal = np.zeros(goals.grid.shape, dtype=bool)
+    goal[tuple(cell)] = True
+    from_robot = np.where(goal, 0.0, np.inf)
+    here = Replan(facing_away, facing_away[None], np.array([-1]), np.array([-1]), goal, goal, from_robot, cell,
+                  goal, goal, 0.0)
+    revealed = goals._reveals(goal, 0.0, here)
+    sensor = goals.predictor.sensor
+    vs = goals.predictor.tsdf.voxel_size
+    centre = goals.grid.centres(cell[None])[0]
+    lo, hi = goals.predictor.lo, goals.predictor.hi
+    ii, jj = np.meshgrid(np.arange(math.ceil(lo[0] / vs), math.floor(hi[0] / vs) + 1),
+                         np.arange(math.ceil(lo[1] / vs), math.floor(hi[1] / vs) + 1), indexing="ij")
+    keep = (ii % 2 == 0) & (jj % 2 == 0)  # the lattice of the 0.1 m wavefront cells
+    pts = np.stack([ii[keep] * vs, jj[keep] * vs, np.full(keep.sum(), round(0.5 / vs) * vs)], axis=1)
+    _, _, state = goals.predictor.tsdf.query(pts)
+    unseen = pts[state == 0]
+    best = 0.0
+    for k in range(8):
+        yaw = k * 2.0 * math.pi / 8
+        rel = unseen[:, :2] - centre[:2]
+        depth = rel @ [math.cos(yaw), math.sin(yaw)]
+        side = rel @ [-math.sin(yaw), math.cos(yaw)]
+        inside = (depth >= sensor.min_range) & (depth <= sensor.max_range) \
+            & (np.abs(np.arctan2(side, depth)) <= math.radians(sensor.hfov_deg) / 2)
+        best = max(best, inside.sum() * 4 * vs ** 2)  # each lattice voxel stands for 2 x 2
+    assert best > 1.0
+    assert abs(revealed - best) <= 0.03 * best, (revealed, best)

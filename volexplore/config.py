@@ -272,6 +272,11 @@ class FrontierPlannerConfig:
 
     cell: float | None = None  #: wavefront cell size, m; default: 0.1 (2D), 0.2 (3D)
     min_cluster: int = 10  #: frontier voxels a cluster needs to be a goal
+    #: a smaller cluster is a goal, once no larger one is reachable, where the look-around on
+    #: arrival would reveal this much unseen space (m^2 in 2D, m^3 in 3D; the volumetric gain
+    #: of its best heading, ray cast through the map); 0: never (the default: at 1 m^2 it took
+    #: Intel seed 2 from 91.9 to 96.1 %, and seed 7 from 97.0 to 73.5 %, README)
+    min_reveal: float = 0.0
     reach: float = 0.5  #: known-free cells within this distance (per axis) of a cluster's voxels are its goal, m
     horizon: int = 3  #: depth of the primitive tree the robot drives by towards the goal
     max_tries: int = 3  #: a cluster is dropped after this many tries (arrived and looked around, or stuck)
@@ -286,6 +291,8 @@ class FrontierPlannerConfig:
     def __post_init__(self) -> None:
         if self.escape_nodes < 0:
             raise ConfigError(f"frontier_planner.escape_nodes must be >= 0, got {self.escape_nodes!r}")
+        if not self.min_reveal >= 0:
+            raise ConfigError(f"frontier_planner.min_reveal must be >= 0, got {self.min_reveal!r}")
         for name in ("cell", "reach"):
             if getattr(self, name) is not None and not getattr(self, name) > 0:
                 raise ConfigError(f"frontier_planner.{name} must be > 0, got {getattr(self, name)!r}")

@@ -36,7 +36,8 @@ from scipy import ndimage
 from .config import Config, FrontierPlannerConfig, mode_default
 from .planner import Plan, PrimitiveTree, branch
 from .predictor import MeasurementPredictor
-from .robot import MotionPrimitive, full_turn
+from .robot import T_BODY_CAMERA, MotionPrimitive, full_turn
+from .se3 import pose_from_xyz_yaw
 from .sensors import PinholeCamera
 
 #: cos(2 degrees): two headings this close are one (:meth:`FrontierPlanner._cycles`).
@@ -260,7 +261,10 @@ class FrontierPlanner:
     two of those replans, whichever goals it heads for), and a robot that cannot move, are
     a try at the whole cluster.  Tries are counted per wavefront cell of a cluster's
     voxels; voxels whose cells have had ``max_tries`` tries are given up on, and a cluster
-    with fewer than ``min_cluster`` voxels left is no candidate.  After tries, the candidates
+    with fewer than ``min_cluster`` voxels left is no candidate, unless no larger one is
+    reachable and the look-around at its nearest viewpoint would reveal ``min_reveal`` of
+    unseen space (m^2 in 2D, m^3 in 3D, :meth:`_reveals`: a door seen only at a grazing
+    angle leaves a few frontier voxels in front of a whole room).  After tries, the candidates
     are ranked again in the same replan (the far part of a cluster tried around the robot
     is still one).  With no candidate left, or none reachable, the plan has no first step
     and says why.
@@ -284,6 +288,8 @@ class FrontierPlanner:
         self.grid = WavefrontGrid(tree.predictor, mode_default(config.cell, "frontier_planner.cell", tree.planar),
                                   tree.clearance, tree.planar)
         self._sight = self.grid.sight(config.reach, tree.predictor.sensor)  # offsets a look-around sees
+        #: unseen space a look-around must reveal to make a small cluster a goal (m^2 / m^3)
+        self.min_reveal = float(config.min_reveal)
         self.tries = np.zeros(self.grid.shape, dtype=np.int64)  #: tries at the clusters with voxels in each cell
         self._turns: list[MotionPrimitive] = []  # the look-around on arrival still to execute
         self._escaping: list[MotionPrimitive] = []  # the rest of the way on that _escape found
@@ -343,7 +349,7 @@ class FrontierPlanner:
         labels = cluster_frontiers(frontiers, tsdf.voxel_size)
         cells = self.grid.cells(frontiers)
         self.goal = GoalView(frontiers, labels, np.zeros((0, 3)), np.zeros((0, 3)))
-        if not self._candidates(cells, labels):
+        if not self._candidates(cells, labels) and not (self.min_reveal > 0 and self._candidates(cells, labels, True)):
             return self._stop(root, "no frontier cluster left", t_start)
         cell = self.grid.cells(root[:3, 3])[0]
         self._recent.append(root.copy())
@@ -357,7 +363,7 @@ class FrontierPlanner:
             step = self._drive(root, cell, cells, labels, t_start)
         if step is not None:
             return step
-        if not self._candidates(cells, labels):  # tries used the last ones up
+        if not self._candidates(cells, labels):  # tries used the last ones up, or small ones reveal too little
             return self._stop(root, "no frontier cluster left", t_start)
         return self._stop(root, "no reachable frontier cluster left", t_start)
 
@@ -382,12 +388,14 @@ class FrontierPlanner:
         # again (a cluster tried around the robot may have a far part left).
         here = Replan(root, node_poses, parent, prim, free, tree, from_robot, cell, self._around(cell),
                       self._seen_from(cell), t_start)
-        while candidates := self._candidates(cells, labels):
-            step, tried = self._visit_nearest(candidates, here)
-            if step is not None:
-                return step
-            if not tried:
-                break
+        # Once no large cluster is reachable, the small ones whose look-around reveals enough.
+        for small in (False, True) if self.min_reveal > 0 else (False,):
+            while candidates := self._candidates(cells, labels, small):
+                step, tried = self._visit_nearest(candidates, here, small)
+                if step is not None:
+                    return step
+                if not tried:
+                    break
         return None
 
     def _reach(self, root: np.ndarray, cell: np.ndarray, depth: int) -> tuple:
@@ -404,10 +412,14 @@ class FrontierPlanner:
         start[tuple(cell)] = True
         return node_poses, parent, prim, free, tree, wavefront(free, start)
 
-    def _visit_nearest(self, candidates: list[np.ndarray], here: Replan) -> tuple[Plan | None, bool]:
+    def _visit_nearest(self, candidates: list[np.ndarray], here: Replan,
+                       small: bool = False) -> tuple[Plan | None, bool]:
         """The step towards (or the look-around at) the nearest candidate cluster that is
         still to visit from ``here``, or None; and whether tries were counted on the way (at
-        clusters visited or unreached from here: the caller ranks the clusters again)."""
+        clusters visited or unreached from here: the caller ranks the clusters again).
+        ``small``: the candidates are clusters of fewer than ``min_cluster`` voxels, each one
+        only where its look-around would reveal ``min_reveal`` (:meth:`_reveals`, evaluated
+        nearest first as the visits need them)."""
         c = self.config
         ranked = []
         for mine in candidates:
@@ -418,7 +430,9 @@ class FrontierPlanner:
             if math.isfinite(d):
                 ranked.append((d, len(mine), mask, goal))
         ranked.sort(key=lambda r: (r[0], -r[1]))
-        if self.order == "tour":
+        if small:
+            ranked = (r for r in ranked if self._reveals(r[3], r[0], here) >= self.min_reveal)
+        elif self.order == "tour":
             ranked = self._tour(ranked, here)
         tries = int(self.tries.sum())
         for d, size, mask, goal in ranked:
@@ -570,16 +584,33 @@ class FrontierPlanner:
             self.goal.tour[:, 2] = here.root[2, 3]
         return [ranked[k - 1] for k in order]
 
-    def _candidates(self, cells: np.ndarray, labels: np.ndarray) -> list[np.ndarray]:
+    def _candidates(self, cells: np.ndarray, labels: np.ndarray, small: bool = False) -> list[np.ndarray]:
         """The wavefront cells of each cluster's voxels not yet given up on, for the clusters
-        with at least ``min_cluster`` such voxels."""
+        with at least ``min_cluster`` such voxels (``small``: with some, but fewer)."""
         out = []
         for k in range(int(labels.max()) + 1 if len(labels) else 0):
             mine = cells[labels == k]
             live = mine[self.tries[tuple(mine.T)] < self.config.max_tries]
-            if len(live) >= self.config.min_cluster:
+            if (0 < len(live) < self.config.min_cluster) if small else len(live) >= self.config.min_cluster:
                 out.append(live)
         return out
+
+    def _reveals(self, goal: np.ndarray, d: float, here: Replan) -> float:
+        """The unseen area (2D, m^2) or volume (3D, m^3) that the look-around on arrival at
+        the cluster with viewpoint cells ``goal`` (the first the drive reaches, ``d`` cells
+        from the robot) would reveal: the volumetric gain (:meth:`MeasurementPredictor.
+        visible_unknown`, ray cast through the map, on the lattice of the wavefront's cells)
+        of its best heading, the body level at the cell's centre (2D: at the robot's height)."""
+        centre = self.grid.centres(np.argwhere(goal & (here.from_robot == d))[:1])[0]
+        if self.grid.planar:
+            centre[2] = here.root[2, 3]
+        turns = max(1, len(full_turn(self.primitives)))
+        # world from body: a level body at the cell centre, at each of the look-around's headings
+        poses = np.stack([pose_from_xyz_yaw(*centre, yaw) for yaw in np.arange(turns) * (2.0 * math.pi / turns)])
+        vs = self.predictor.tsdf.voxel_size
+        stride = max(1, int(round(self.grid.cell / vs)))
+        voxels = self.predictor.visible_unknown(poses @ T_BODY_CAMERA, stride).max()  # world from sensor
+        return float(voxels) * vs ** (2 if self.grid.planar else 3)
 
     def moved(self, along: np.ndarray) -> None:
         """The robot went through body poses ``along`` (K, 4, 4), world from body: the cells
