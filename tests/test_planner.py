@@ -142,8 +142,10 @@ def test_branch_and_bound_returns_the_exhaustive_best_first_step(seed):
                             branch_and_bound=bnb)
         planner = TreePlanner(cfg, ex.agent.planner.primitives, ex.agent.predictor, T_BODY_CAMERA, 0.2, planar=True)
         plan = planner.plan(pose)
-        results.append((plan.first_step, plan.best_value, plan.visited, cfg.horizon, plan.num_nodes))
-    (first_ex, value_ex, visited_ex, _, n_ex), (first_bb, value_bb, visited_bb, _, n_bb) = results
+        results.append((plan.first_step, plan.best_value, plan.visited, cfg.horizon, plan.num_nodes, plan.num_pruned))
+    (first_ex, value_ex, visited_ex, _, n_ex, pruned_ex), (first_bb, value_bb, visited_bb, _, n_bb, pruned_bb) = results
+    assert pruned_ex == 0 and visited_ex == n_ex  # the exhaustive search evaluates every node, the root too
+    assert pruned_bb == n_bb - visited_bb
     assert n_ex == n_bb
     assert first_bb == first_ex
     assert value_bb == value_ex

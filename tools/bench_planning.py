@@ -50,7 +50,7 @@ def bench(name: str, warmup: int, steps: int) -> dict:
         "median_plan_ms": 1000 * statistics.median(p.plan_time_s for p in plans),
         "median_nodes": statistics.median(p.num_nodes for p in plans),
         # every node's view is predicted; branch-and-bound skips only the values of some
-        "median_pruned": statistics.median(p.num_nodes - p.visited for p in plans),
+        "median_pruned": statistics.median(p.num_pruned for p in plans),
         "median_horizon": statistics.median(p.horizon for p in plans),
         "meas_per_s": sum(p.num_measurements for p in plans) / sum(p.predict_time_s for p in plans),
         "sensor": f"{explorer.agent.predictor.rays.shape[0]} rays",
@@ -70,14 +70,15 @@ def main() -> None:
     results = [bench(name, args.warmup, args.steps) for name in ("intel", "office")]
     for r in results:
         print(f"{r['scene']:>8} {r['mode']:>4} {r['steps']:>5} {r['median_plan_ms']:14.1f} {r['median_nodes']:10.0f} "
-              f"{r['median_pruned']:6.0f} {r['median_horizon']:7.0f} {r['meas_per_s']:22.3g} {r['sensor']:>16}")
+              f"{r['median_pruned']:6.1f} {r['median_horizon']:7.0f} {r['meas_per_s']:22.3g} {r['sensor']:>16}")
     print("\nwhere a planning step's time goes (share of the summed plan times):")
     stages = list(results[0]["shares"])
     print(f"{'scene':>8} " + " ".join(f"{s:>8}" for s in stages + ["other"]))
     for r in results:
         shares = [r["shares"][s] for s in stages]
         print(f"{r['scene']:>8} " + " ".join(f"{100 * x:7.1f}%" for x in shares + [1.0 - sum(shares)]))
-    print("targets: 2D <= 50 ms (horizon 3); 3D <= 1000 ms with >= 100 nodes; >= 5e6 predicted voxel meas/s in 3D")
+    print("targets (issue 12): 2D (Intel) <= 5 ms; 3D (office, 32 x 24 rays, the same or a larger tree) <= 100 ms; "
+          ">= 2.5e7 predicted voxel meas/s in 3D")
 
 
 if __name__ == "__main__":

@@ -289,10 +289,9 @@ class FrontierPlannerConfig:
     escape_nodes: int = 2000
 
     def __post_init__(self) -> None:
-        if self.escape_nodes < 0:
-            raise ConfigError(f"frontier_planner.escape_nodes must be >= 0, got {self.escape_nodes!r}")
-        if not self.min_reveal >= 0:
-            raise ConfigError(f"frontier_planner.min_reveal must be >= 0, got {self.min_reveal!r}")
+        for name in ("escape_nodes", "min_reveal"):
+            if not getattr(self, name) >= 0:
+                raise ConfigError(f"frontier_planner.{name} must be >= 0, got {getattr(self, name)!r}")
         for name in ("cell", "reach"):
             if getattr(self, name) is not None and not getattr(self, name) > 0:
                 raise ConfigError(f"frontier_planner.{name} must be > 0, got {getattr(self, name)!r}")

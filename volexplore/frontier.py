@@ -224,6 +224,11 @@ class Replan:
     seen: np.ndarray  #: the cells a look-around from here sees: what a visit from here tries
     t_start: float
 
+    def entry(self, goal: np.ndarray, d: float) -> np.ndarray:
+        """The first cell (3,) of ``goal`` the drive reaches: one ``d`` cells from the robot,
+        the nearest of them."""
+        return np.argwhere(goal & (self.from_robot == d))[0]
+
 
 class FrontierPlanner:
     """Classic frontier exploration (B. Yamauchi, "A frontier-based approach for autonomous
@@ -573,7 +578,7 @@ class FrontierPlanner:
         stops = np.zeros((n + 1, 3))
         stops[0] = here.root[:3, 3]
         for j, (d, _, _, goal) in enumerate(ranked):
-            stops[j + 1] = self.grid.centres(np.argwhere(goal & (here.from_robot == d))[0])
+            stops[j + 1] = self.grid.centres(here.entry(goal, d)[None])[0]
             off = stops[j + 1, :2] - here.root[:2, 3]
             turn = abs(math.remainder(math.atan2(off[1], off[0]) - heading, 2.0 * math.pi)) if d > 0 else 0.0
             cost[0, j + 1] = d * seconds + turn / yaw_rate
@@ -601,7 +606,7 @@ class FrontierPlanner:
         from the robot) would reveal: the volumetric gain (:meth:`MeasurementPredictor.
         visible_unknown`, ray cast through the map, on the lattice of the wavefront's cells)
         of its best heading, the body level at the cell's centre (2D: at the robot's height)."""
-        centre = self.grid.centres(np.argwhere(goal & (here.from_robot == d))[:1])[0]
+        centre = self.grid.centres(here.entry(goal, d)[None])[0]
         if self.grid.planar:
             centre[2] = here.root[2, 3]
         turns = max(1, len(full_turn(self.primitives)))

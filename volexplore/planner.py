@@ -47,7 +47,7 @@ class Plan:
     num_measurements: int  #: predicted voxel measurements over all nodes
     predict_time_s: float
     plan_time_s: float
-    visited: int  #: nodes whose path value was evaluated
+    visited: int  #: nodes whose path value was evaluated, the root's (0) included
     primitive: np.ndarray  #: (N,) index of the primitive that leads to each node, -1 for the root
     stop_reason: str = ""  #: why ``first_step`` is None, where the planner says (e.g. no frontier cluster left)
     #: seconds per stage of the tree planner's step: "expand" (eq. 2 and the collision rule),
@@ -57,6 +57,11 @@ class Plan:
     @property
     def num_nodes(self) -> int:
         return len(self.parent)
+
+    @property
+    def num_pruned(self) -> int:
+        """Nodes whose path values branch-and-bound skipped (their views were predicted)."""
+        return self.num_nodes - self.visited
 
     def tree_segments(self) -> np.ndarray:
         """(N - 1, 2, 3) parent-to-child position segments, for logging."""
@@ -262,7 +267,7 @@ class TreePlanner:
         node_poses = np.stack(poses)
         first = self.primitives[prim[path[0]]] if path else None
         return Plan(first, best_value, node_poses[[0] + path], node_poses, parent_a, values, horizon, n_meas,
-                    stages["depths"] + stages["band"], time.perf_counter() - t_start, visited,
+                    stages["depths"] + stages["band"], time.perf_counter() - t_start, visited + 1,  # + the root
                     np.asarray(prim, dtype=np.int64), stage_times_s=stages)
 
     def _evaluate(self, parent, level, offsets, keys, prior, meas, gain, max_level):
