@@ -271,3 +271,17 @@ def test_a_small_cluster_is_a_goal_only_where_its_look_around_reveals_enough():
         best = max(best, inside.sum() * 4 * vs ** 2)  # each lattice voxel stands for 2 x 2
     assert best > 1.0
     assert abs(revealed - best) <= 0.03 * best, (revealed, best)
+
+
+def test_the_goal_order_defaults_to_the_tour_in_2d_and_the_nearest_cluster_in_3d():
+    """``frontier.order`` unset: the 2D slice takes the tour, 3D the nearest cluster (the
+    measurements in MODE_DEFAULTS); a value given is kept in either mode."""
+    from volexplore.config import config_from_dict
+
+    assert Config().frontier.order is None
+    assert Config().for_mode(planar=True).frontier.order == "tour"
+    assert Config().for_mode(planar=False).frontier.order == "nearest"
+    given = config_from_dict({"frontier": {"order": "nearest"}})
+    assert given.for_mode(planar=True).frontier.order == "nearest"
+    goals, _ = _wedge_layer()  # a 2D layer built from the library's config
+    assert goals.order == "tour"

@@ -56,6 +56,11 @@ MODE_DEFAULTS = {
     # that passes the collision rule, and rooms behind it are cut off (Intel seed 1: 74.2 %
     # at 0.2 m, 97.3 % at 0.1 m; README, "Global exploration").  3D keeps 0.2 m (8x the cells).
     "frontier_planner.cell": {"2d": 0.1, "3d": 0.2},
+    # The global layer's goal: the first cluster of the tour, or the nearest.  On Intel seeds
+    # 0-9 the tour ended every seed at 96.3 % or more (the nearest: seed 2 at 91.9 %); on the
+    # office it reached 95.4 % completeness against the nearest's 99.7 % (README, "Global
+    # exploration").
+    "frontier.order": {"2d": "tour", "3d": "nearest"},
 }
 
 
@@ -210,9 +215,10 @@ class FrontierConfig:
     #: and the map is not growing; None: off (the default: on Intel seeds 0-4, 50 steps ended
     #: every run early, one at 38.4 %: the clusters it called unreachable were not)
     unreachable_steps: int | None = None
-    #: which cluster is the goal: "nearest" by path length, or "tour": the first of the
-    #: shortest open tour through every cluster's viewpoints (after FUEL)
-    order: str = "nearest"
+    #: which cluster is the goal: "tour", the first of the shortest open tour through every
+    #: cluster's viewpoints (after FUEL), or "nearest" by path length; default: "tour" (2D),
+    #: "nearest" (3D), see MODE_DEFAULTS
+    order: str | None = None
 
     def __post_init__(self) -> None:
         if self.stall_steps < 1:
@@ -221,7 +227,7 @@ class FrontierConfig:
             raise ConfigError(f"frontier.stall_gain must be >= 0, got {self.stall_gain!r}")
         if self.unreachable_steps is not None and self.unreachable_steps < 1:
             raise ConfigError(f"frontier.unreachable_steps must be >= 1, got {self.unreachable_steps}")
-        if self.order not in FRONTIER_ORDERS:
+        if self.order is not None and self.order not in FRONTIER_ORDERS:
             raise ConfigError(f"frontier.order must be one of {', '.join(FRONTIER_ORDERS)}, got {self.order!r}")
 
 

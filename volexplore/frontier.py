@@ -11,7 +11,8 @@ frontier voxels (unseen voxels next to seen free space) are clustered, each clus
 viewpoints are the known-free cells from which a look-around sees part of it
 (:meth:`WavefrontGrid.sight`), and the robot drives to the cluster nearest by path length
 over known free space (a breadth-first wavefront), or to the first of the shortest tour
-through all of them (``frontier.order = "tour"``, after FUEL: :func:`open_tour`); a
+through all of them (``frontier.order = "tour"``, after FUEL: :func:`open_tour`; the 2D
+default, the nearest the 3D one, :data:`volexplore.config.MODE_DEFAULTS`); a
 cluster that stays after the robot stood at its viewpoints, or that no drive reaches, is
 given up on after ``max_tries``.  When no cluster is left, exploration is over.
 
@@ -769,4 +770,5 @@ def build_global_goals(config: Config, predictor: MeasurementPredictor, primitiv
     if not config.frontier.enabled:
         return None
     tree = PrimitiveTree(config.planner, primitives, predictor, config.robot.radius, planar)
-    return FrontierPlanner(config.frontier_planner, tree, config.planner.max_nodes, order=config.frontier.order)
+    return FrontierPlanner(config.frontier_planner, tree, config.planner.max_nodes,
+                           order=mode_default(config.frontier.order, "frontier.order", planar))
