@@ -100,7 +100,7 @@ def associate(kind, params, img, u, v, xc, zc, noise_coeff, depth_jump):
     return MEASURED, zsum / wsum, wl2 / (wsum * wsum)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def focal(kind, params):
     """Pixels per unit of the image plane: ``fx`` of a camera, ``1 / dtheta`` of a row sensor."""
     return params[0] if kind == PINHOLE else 1.0 / params[1]
@@ -118,7 +118,7 @@ def noise_std(d, noise_coeff, quadratic):
     return noise_coeff * d * d if quadratic > 0.0 else noise_coeff
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _neighbour(acc, d, wk, noise_coeff, quadratic):
     """Fold one neighbouring ray (depth ``d``, interpolation weight ``wk``) into the
     accumulators ``(wsum, zsum, wl2, dmin, dmax, best_w, best_d, far)`` of :func:`associate`."""
@@ -194,7 +194,7 @@ def _incidence_row(kind, params, depth2d, r, f, voxel_size, floor, noise_coeff, 
             kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _back_project(kind, params, depth2d, r, c):
     """The sensor-frame point of pixel (r, c) and whether its depth is a valid return."""
     d = depth2d[r, c]
@@ -205,7 +205,7 @@ def _back_project(kind, params, depth2d, r, c):
     return d * math.tan(params[0] + c * params[1]), 0.0, d, True
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _side(kind, params, depth2d, r, c, dr, dc, k, z0, slope, noise):
     """The point ``j`` pixels from (r, c) along (dr, dc), for the largest ``j`` of
     ``k, k // 4, 1`` whose depth is a return on the same surface: its z-depth differs from
@@ -224,7 +224,7 @@ def _side(kind, params, depth2d, r, c, dr, dc, k, z0, slope, noise):
         j = max(1, j // 4)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _tangent(kind, params, depth2d, r, c, dr, dc, k, x0, y0, z0, slope, noise):
     """The surface tangent at pixel (r, c) along the image step (dr, dc), per pixel:
     central difference where both sides agree, else (a crease: a wall meeting the floor)
@@ -252,7 +252,7 @@ def _tangent(kind, params, depth2d, r, c, dr, dc, k, x0, y0, z0, slope, noise):
     return 0.0, 0.0, 0.0, False
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def surface_normal(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coeff):
     """``(c, nx, ny, nz)`` of pixel (r, c): its incidence factor (:func:`incidence_factors`)
     and the unit normal of the surface it hit, sensor frame, facing the sensor; ``(1, 0, 0, 0)``
@@ -286,7 +286,7 @@ def surface_normal(kind, params, depth2d, r, c, f, voxel_size, floor, noise_coef
     return max(floor, abs(dot) / (nn * z0)), nx * s, ny * s, nz * s  # c = |n . rho| / |n|, rho = P / z
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def foot_seen_free(kind, params, depth2d, normals, u, v, xc, yc, zc, dk, c, voxel_size, noise_coeff):
     """Whether the depth image shows the foot of a voxel on its surface in free space.
 
@@ -375,7 +375,7 @@ def _tile_row(depth2d, factors, corrected, free_range, ti, tmin, tmax, tall, tfa
         tfactor[ti, tj] = cmin
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def box_footprint(kind, params, rot, trans, x0, y0, z0, sx, sy, sz, w, h):
     """The image footprint of the axis-aligned box ``[x0, x0 + sx] x [y0, y0 + sy] x
     [z0, z0 + sz]`` (world frame; ``rot``/``trans`` map world points into the sensor

@@ -405,7 +405,7 @@ def _band_block(kind, params, R, ox, oy, oz, rot, trans, img, factor_img, normal
     return n
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _axis_range(b, res, vs, lo, hi):
     """The local indices ``[first, last)`` of block coordinate ``b``'s voxels whose
     centres lie in ``[lo, hi]`` along one axis."""
