@@ -294,8 +294,6 @@ class FrontierPlanner:
         self.grid = WavefrontGrid(tree.predictor, mode_default(config.cell, "frontier_planner.cell", tree.planar),
                                   tree.clearance, tree.planar)
         self._sight = self.grid.sight(config.reach, tree.predictor.sensor)  # offsets a look-around sees
-        #: unseen space a look-around must reveal to make a small cluster a goal (m^2 / m^3)
-        self.min_reveal = float(config.min_reveal)
         self.tries = np.zeros(self.grid.shape, dtype=np.int64)  #: tries at the clusters with voxels in each cell
         self._turns: list[MotionPrimitive] = []  # the look-around on arrival still to execute
         self._escaping: list[MotionPrimitive] = []  # the rest of the way on that _escape found
@@ -355,7 +353,8 @@ class FrontierPlanner:
         labels = cluster_frontiers(frontiers, tsdf.voxel_size)
         cells = self.grid.cells(frontiers)
         self.goal = GoalView(frontiers, labels, np.zeros((0, 3)), np.zeros((0, 3)))
-        if not self._candidates(cells, labels) and not (self.min_reveal > 0 and self._candidates(cells, labels, True)):
+        if not self._candidates(cells, labels) \
+                and not (c.min_reveal > 0 and self._candidates(cells, labels, True)):
             return self._stop(root, "no frontier cluster left", t_start)
         cell = self.grid.cells(root[:3, 3])[0]
         self._recent.append(root.copy())
@@ -395,7 +394,7 @@ class FrontierPlanner:
         here = Replan(root, node_poses, parent, prim, free, tree, from_robot, cell, self._around(cell),
                       self._seen_from(cell), t_start)
         # Once no large cluster is reachable, the small ones whose look-around reveals enough.
-        for small in (False, True) if self.min_reveal > 0 else (False,):
+        for small in (False, True) if self.config.min_reveal > 0 else (False,):
             while candidates := self._candidates(cells, labels, small):
                 step, tried = self._visit_nearest(candidates, here, small)
                 if step is not None:
@@ -437,7 +436,7 @@ class FrontierPlanner:
                 ranked.append((d, len(mine), mask, goal))
         ranked.sort(key=lambda r: (r[0], -r[1]))
         if small:
-            ranked = (r for r in ranked if self._reveals(r[3], r[0], here) >= self.min_reveal)
+            ranked = (r for r in ranked if self._reveals(r[3], r[0], here) >= self.config.min_reveal)
         elif self.order == "tour":
             ranked = self._tour(ranked, here)
         tries = int(self.tries.sum())
