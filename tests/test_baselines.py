@@ -327,6 +327,31 @@ def test_a_drive_that_comes_back_to_a_pose_cycles():
         assert not planner._cycles()
 
 
+def test_a_cycle_longer_than_the_progress_window_is_seen():
+    """ROS map 2 (seed 0): the tour's first cluster alternated between two as the first
+    leg's cost changed with the pose, and the robot's poses repeated every nine drive
+    replans, one more than ``progress_steps``, the window the cycle check had.  A return to
+    a pose of two of the last ``cycle_replans`` replans is a cycle; with the window at
+    ``progress_steps`` (the mutation) the same drive never cycles."""
+    import dataclasses
+
+    period = 9
+    loop = [pose_from_xyz_yaw(14.5 + 0.25 * math.cos(2 * math.pi * k / period),
+                              13.7 + 0.25 * math.sin(2 * math.pi * k / period), 0.5, 40.0 * k)
+            for k in range(period)]
+    base = dataclasses.replace(Config().frontier_planner, cell=0.1)
+    assert base.progress_steps < period <= base.cycle_replans // 2
+    for window, expected in ((base.cycle_replans, True), (base.progress_steps, False)):
+        planner = FrontierPlanner(dataclasses.replace(base, cycle_replans=window), corridor_tree(0.0), 1000)
+        seen = []
+        for i in range(2 * period + 1):
+            planner._recent.append(loop[i % period].copy())
+            seen.append(planner._cycles())
+            assert not planner._hemmed_in()  # the loop spans five cells
+        assert not any(seen[:-1])  # once round is no cycle
+        assert seen[-1] is expected
+
+
 def test_a_finer_tree_finds_the_way_out_that_the_overlap_pruning_cells_cut():
     """Intel seed 9 turned left and right in place for 400 steps in a corner: its way out
     needed a heading 13 degrees off those its 46-degree turns reach from there, and at the

@@ -287,6 +287,9 @@ class FrontierPlannerConfig:
     horizon: int = 3  #: depth of the primitive tree the robot drives by towards the goal
     max_tries: int = 3  #: a cluster is dropped after this many tries (arrived and looked around, or stuck)
     progress_steps: int = 8  #: a drive that gets no closer along the wavefront for this many steps is a try
+    #: a drive that brings the robot back to a pose of two of its last this many drive replans
+    #: cycles (a try); ROS map 2 seed 0 alternated between two goals with a period of 9
+    cycle_replans: int = 32
     look_around: bool = True  #: a full turn in place on arrival at a cluster
     #: where no node of the drive's tree gets closer to the goal, a finer tree (half the
     #: overlap-pruning cells) a full turn deeper, of at most this many nodes, else turns in
@@ -301,7 +304,7 @@ class FrontierPlannerConfig:
         for name in ("cell", "reach"):
             if getattr(self, name) is not None and not getattr(self, name) > 0:
                 raise ConfigError(f"frontier_planner.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("min_cluster", "horizon", "max_tries", "progress_steps"):
+        for name in ("min_cluster", "horizon", "max_tries", "progress_steps", "cycle_replans"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"frontier_planner.{name} must be >= 1, got {getattr(self, name)!r}")
 

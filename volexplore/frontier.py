@@ -264,7 +264,8 @@ class FrontierPlanner:
     cluster, a shadow edge whose near end the robot stands at, keeps its far part); a drive
     that gets no closer for ``progress_steps`` replans (or that keeps the robot within two
     cells of where it stood ``progress_steps`` replans ago, or brings it back to a pose of
-    two of those replans, whichever goals it heads for), and a robot that cannot move, are
+    two of its last ``cycle_replans`` replans, whichever goals it heads for), and a robot
+    that cannot move, are
     a try at the whole cluster.  Tries are counted per wavefront cell of a cluster's
     voxels; voxels whose cells have had ``max_tries`` tries are given up on, and a cluster
     with fewer than ``min_cluster`` voxels left is no candidate, unless no larger one is
@@ -319,9 +320,10 @@ class FrontierPlanner:
         #: (the cells a look-around sees it from), for the recording
         self.goal = GoalView.empty()
         # where the robot stood at its last drive replans (world from body): a drive that
-        # keeps it within two cells of where it was is hemmed in (it cannot get out), one
-        # that brings it back to two of those poses cycles (between goals)
-        self._recent: deque[np.ndarray] = deque(maxlen=config.progress_steps + 1)
+        # keeps it within two cells of where it was ``progress_steps`` replans ago is hemmed
+        # in (it cannot get out), one that brings it back to two of the poses of its last
+        # ``cycle_replans`` cycles (between goals)
+        self._recent: deque[np.ndarray] = deque(maxlen=max(config.progress_steps, config.cycle_replans) + 1)
 
     def plan(self, T_world_body: np.ndarray) -> Plan:
         """The next step from ``T_world_body`` (world from body) towards the nearest
@@ -467,9 +469,9 @@ class FrontierPlanner:
             stalled = self._no_progress >= c.progress_steps or self._hemmed_in() or self._cycles()
             if stalled:
                 # The drive stalled (no closer, or not two cells from where it stood
-                # ``progress_steps`` replans ago, or twice back at a pose of those, whichever
-                # goals it headed for: a cycle between two goals, each step towards one bringing
-                # the other nearer, ends here too):
+                # ``progress_steps`` replans ago, or twice back at a pose of its last
+                # ``cycle_replans``, whichever goals it headed for: a cycle between two
+                # goals, each step towards one bringing the other nearer, ends here too):
                 # the wavefront's way on from here is not one the robot can
                 # take (a passage that narrowed in the map since it drove it, or one that
                 # needs a heading it cannot turn to there).  Close those cells.
@@ -641,25 +643,28 @@ class FrontierPlanner:
     def _hemmed_in(self) -> bool:
         """The robot is within two cells of where it stood ``progress_steps`` drive replans
         ago, and has been at every replan since."""
-        if len(self._recent) < self._recent.maxlen:
+        n = self.config.progress_steps + 1
+        if len(self._recent) < n:
             return False
-        first = self._recent[0][:3, 3]
-        return max(float(np.linalg.norm(p[:3, 3] - first)) for p in self._recent) < 2.0 * self.grid.cell
+        last = list(self._recent)[-n:]
+        return max(float(np.linalg.norm(p[:3, 3] - last[0][:3, 3])) for p in last) < 2.0 * self.grid.cell
 
     def _cycles(self) -> bool:
-        """The robot stands where it stood at two of its last ``progress_steps`` drive
+        """The robot stands where it stood at two of its last ``cycle_replans`` drive
         replans (within 1 cm and 2 degrees of heading): its drives went round the same
         cycle twice (once may be a way round that the map, changed since, now shows).
         Intel seed 5 shuttled 0.5 m for 2900 steps between two clusters, forward 0.5 m
         towards one, reversing 0.25 m twice towards the other, each goal nearest in turn
         (the per-goal progress count restarts at every switch, and the span is more than
-        two cells)."""
+        two cells).  On ROS map 2 (seed 0) the tour's first cluster alternated between two
+        as the first leg's cost changed with the pose, and the poses repeated every nine
+        drive replans: more than ``progress_steps``, the window this check had before."""
         if not self._recent:
             return False
         *before, now = self._recent
         returns = sum(np.linalg.norm(p[:3, 3] - now[:3, 3]) < 0.01 and p[:3, 0] @ now[:3, 0] > _COS_2_DEG
                       for p in before)
-        return returns >= 2
+        return bool(returns >= 2)
 
     def _show(self, target: np.ndarray, viewpoints: np.ndarray) -> None:
         """Keep the cluster headed for and its viewpoints (cell masks) in :attr:`goal`."""
