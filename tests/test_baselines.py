@@ -350,6 +350,12 @@ def test_a_cycle_longer_than_the_progress_window_is_seen():
             assert not planner._hemmed_in()  # the loop spans five cells
         assert not any(seen[:-1])  # once round is no cycle
         assert seen[-1] is expected
+    # The window is ``cycle_replans`` even where it is shorter than ``progress_steps``: a
+    # loop of four poses comes back twice only within eight replans, beyond a window of four.
+    planner = FrontierPlanner(dataclasses.replace(base, cycle_replans=4), corridor_tree(0.0), 1000)
+    for i in range(9):
+        planner._recent.append(loop[i % 4].copy())
+    assert not planner._cycles()
 
 
 def test_a_finer_tree_finds_the_way_out_that_the_overlap_pruning_cells_cut():

@@ -265,8 +265,7 @@ class FrontierPlanner:
     that gets no closer for ``progress_steps`` replans (or that keeps the robot within two
     cells of where it stood ``progress_steps`` replans ago, or brings it back to a pose of
     two of its last ``cycle_replans`` replans, whichever goals it heads for), and a robot
-    that cannot move, are
-    a try at the whole cluster.  Tries are counted per wavefront cell of a cluster's
+    that cannot move, are a try at the whole cluster.  Tries are counted per wavefront cell of a cluster's
     voxels; voxels whose cells have had ``max_tries`` tries are given up on, and a cluster
     with fewer than ``min_cluster`` voxels left is no candidate, unless no larger one is
     reachable and the look-around at its nearest viewpoint would reveal ``min_reveal`` of
@@ -661,7 +660,7 @@ class FrontierPlanner:
         drive replans: more than ``progress_steps``, the window this check had before."""
         if not self._recent:
             return False
-        *before, now = self._recent
+        *before, now = list(self._recent)[-(self.config.cycle_replans + 1):]
         returns = sum(np.linalg.norm(p[:3, 3] - now[:3, 3]) < 0.01 and p[:3, 0] @ now[:3, 0] > _COS_2_DEG
                       for p in before)
         return bool(returns >= 2)
