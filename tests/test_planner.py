@@ -7,12 +7,13 @@ import pytest
 
 import volexplore as vx
 from volexplore.kernels import prediction as P
-from volexplore.kernels.voxels import unpack_voxel_keys
+from volexplore.kernels.voxels import lookup, unpack_voxel_keys
 from volexplore.config import Config
 from volexplore.explorer import Explorer
 from volexplore.world import World
 from volexplore.planner import PlannerConfig, TreePlanner
-from volexplore.predictor import MeasurementPredictor
+from volexplore.information import path_information
+from volexplore.predictor import MeasurementPredictor, PathPrecision
 from volexplore.robot import T_BODY_CAMERA, differential_drive_primitives
 from volexplore.se3 import pose_from_xyz_yaw
 
@@ -101,6 +102,67 @@ def test_no_return_through_known_free_space():
     assert np.all(np.isnan(views.depth[0, 10:-10])) and views.num_measurements == 0
 
 
+def noisy_wall_map():
+    """A wall 2 m ahead, seen from two poses through noisy depths: the means along a ray
+    are not one straight line, so eq. (13)'s weights move the predicted surface."""
+    cam = vx.PinholeCamera.from_fov(64, 48, 58.0, min_range=0.3, max_range=6.0)
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+    rng = np.random.default_rng(3)
+    for x in (0.0, 0.4):
+        T = np.eye(4)
+        T[0, 3] = x
+        tsdf.integrate((2.0 + rng.normal(0.0, 0.03, cam.shape)).astype(np.float32), cam, T)
+    return tsdf, cam
+
+
+def sorted_path(*views):
+    """The :class:`PathPrecision` of one view whose path held ``views`` (nearest first),
+    sorted by key with numpy (an independent layout of the planner's)."""
+    keys, prec, offsets = [], [], [0]
+    for v in views:
+        order = np.argsort(v.keys)
+        keys.append(v.keys[order])
+        prec.append(v.meas_precision[order])
+        offsets.append(offsets[-1] + len(order))
+    return PathPrecision(np.concatenate(keys), np.concatenate(prec), np.asarray(offsets, np.int64),
+                         np.arange(len(views), dtype=np.int64)[None])
+
+
+def test_path_recursion_weighs_eq13_with_the_earlier_views_precision():
+    """After eq. (21): a later view of a path predicts its depths from sigma_{t-1}^2, the map's
+    variances updated by the earlier views (eq. 14).  Independent check: the same map with
+    the earlier views' predicted precisions added to its voxels by hand, predicted alone."""
+    tsdf, cam = noisy_wall_map()
+    sensor = cam.scaled(0.5)
+    pred = MeasurementPredictor(tsdf, sensor, sigma0=1.0, bounds=BOUNDS)
+    poses = [np.eye(4) for _ in range(3)]
+    poses[0][:3, 3] = (0.1, 0.0, 1.3)   # close to the wall: precise measurements
+    poses[1][:3, 3] = (-0.2, 0.1, 0.6)
+    poses[2][:3, 3] = (0.2, -0.1, 0.2)  # the view whose depths the recursion changes
+    first = pred.predict(poses[0][None])
+    second = pred.predict(poses[1][None], sorted_path(first))
+    alone = pred.predict(poses[2][None])
+    recursive = pred.predict(poses[2][None], sorted_path(second, first))
+
+    by_hand, _ = noisy_wall_map()  # the same map (the same seeded frames) ...
+    v = by_hand.view()
+    for views in (first, second):  # ... with eq. (14)'s precisions of the earlier views added
+        for key, p in zip(unpack_voxel_keys(views.keys), views.meas_precision):
+            idx = lookup(v.key_origin, v.table, v.block_resolution, *key)
+            if idx >= 0 and v.state[idx] == vx.VoxelState.TSDF:
+                v.precision[idx] += p
+    expected = MeasurementPredictor(by_hand, sensor, sigma0=1.0, bounds=BOUNDS).predict(poses[2][None])
+    hit = ~np.isnan(expected.depth)
+    assert hit.sum() > 100
+    np.testing.assert_array_equal(np.isnan(recursive.depth), ~hit)
+    np.testing.assert_allclose(recursive.depth[hit], expected.depth[hit], rtol=0, atol=1e-5)
+    # The recursion matters here: the map alone predicts other depths (by up to millimetres).
+    assert np.abs(recursive.depth[hit] - alone.depth[hit]).max() > 1e-3
+    # A path with no earlier views is the map alone.
+    none = pred.predict(poses[2][None], PathPrecision.none(1))
+    np.testing.assert_array_equal(none.depth, alone.depth)
+
+
 def test_collision_check_treats_unknown_as_blocked():
     tsdf, _ = wall_map(2.0)
     pred = MeasurementPredictor(tsdf, vx.RowSensor(10, 60.0), sigma0=1.0, bounds=BOUNDS)
@@ -150,6 +212,48 @@ def test_branch_and_bound_returns_the_exhaustive_best_first_step(seed):
     assert first_bb == first_ex
     assert value_bb == value_ex
     assert visited_bb <= visited_ex
+
+
+def path_value(pred, poses, recursion):
+    """Eq. (22) of one path of body ``poses`` (root excluded), recomputed view by view: each
+    view predicted with its earlier views' precisions (the recursion) or from the map alone,
+    then per voxel the closed form of eq. (18)/(22) over its measurements."""
+    views = []
+    for T in poses:
+        path = sorted_path(*views[::-1]) if recursion and views else None
+        views.append(pred.predict((T @ T_BODY_CAMERA)[None], path))
+    prior, zeta2 = {}, {}
+    for v in views:
+        for key, var, p in zip(v.keys.tolist(), v.prior_var, v.meas_precision):
+            prior.setdefault(key, var)  # the map's (or the pseudo-prior) before the path
+            zeta2.setdefault(key, []).append(1.0 / p)
+    return sum(path_information(prior[k], zeta2[k]) for k in prior)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_tree_predicts_each_node_with_its_own_path(seed):
+    """With ``path_recursion`` the tree's best path is valued as its views predicted one
+    after another along the path (each with its own earlier views, not a sibling's), and
+    branch-and-bound keeps the exhaustive search's choice."""
+    ex = explorer_after(seed, 4 + seed)
+    pose = ex.T_world_body
+    plans = {}
+    for recursion in (False, True):
+        for bnb in (False, True):
+            cfg = PlannerConfig(horizon=3, branch_and_bound=bnb, path_recursion=recursion)
+            planner = TreePlanner(cfg, ex.agent.planner.primitives, ex.agent.predictor, T_BODY_CAMERA, 0.2,
+                                  planar=True)
+            plans[recursion, bnb] = planner.plan(pose)
+    for recursion in (False, True):
+        exhaustive, bounded = plans[recursion, False], plans[recursion, True]
+        assert bounded.first_step == exhaustive.first_step and bounded.best_value == exhaustive.best_value
+        assert len(exhaustive.best_path) == 4  # three views after the root
+        assert exhaustive.best_value == pytest.approx(
+            path_value(ex.agent.predictor, exhaustive.best_path[1:], recursion), rel=1e-9)
+    # The same tree either way; the values of paths longer than one step may differ.
+    assert plans[True, False].num_nodes == plans[False, False].num_nodes
+    level1 = plans[True, False].parent == 0
+    np.testing.assert_array_equal(plans[True, False].values[level1], plans[False, False].values[level1])
 
 
 def test_a_plan_says_where_its_time_went():

@@ -20,29 +20,12 @@ import statistics
 
 import numpy as np
 
-import volexplore as vx
-from volexplore.runner import scene_config
-from volexplore.config import config_from_dict
-from volexplore.explorer import Explorer
-from volexplore.world import World
+from volexplore.runner import explore_planned
 
 
-def bench(name: str, warmup: int, steps: int) -> dict:
-    # The start's look-around (up to 32 steps in 3D) has no plans: warm-up and timing count planned steps.
-    config = config_from_dict({"explore": {"max_steps": warmup + steps + 40, "patience": 10 ** 6}},
-                              base=scene_config(name, None))
-    explorer = Explorer(World(vx.Scene.load(name), config.seed), config)
-    planned, plans = [0], []
-
-    def on_step(rec, plan, depth):
-        if plan is not None:
-            planned[0] += 1
-            if warmup < planned[0] <= warmup + steps:
-                plans.append(plan)
-            if planned[0] == warmup + steps:
-                explorer.stop_requested = True
-
-    explorer.run(on_step)
+def bench(name: str, warmup: int, steps: int, overrides: dict | None = None) -> dict:
+    plans = []
+    explorer = explore_planned(name, warmup, steps, lambda plan, counted: counted and plans.append(plan), overrides)
     return {
         "scene": name,
         "mode": "2D" if explorer.planar else "3D",

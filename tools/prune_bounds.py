@@ -27,11 +27,7 @@ import argparse
 
 import numpy as np
 
-import volexplore as vx
-from volexplore.config import config_from_dict
-from volexplore.explorer import Explorer
-from volexplore.runner import scene_config
-from volexplore.world import World
+from volexplore.runner import explore_planned
 
 
 def levels(parent: np.ndarray) -> np.ndarray:
@@ -70,39 +66,36 @@ def spared(parent: np.ndarray, values: np.ndarray, bound: np.ndarray, best: floa
 
 
 def measure(name: str, warmup: int, steps: int) -> dict:
-    # Branch-and-bound off: every node's path value, the same plans (it is exact).
-    config = config_from_dict({"explore": {"max_steps": warmup + steps + 40, "patience": 10 ** 6},
-                               "planner": {"branch_and_bound": False}}, base=scene_config(name, None))
-    explorer = Explorer(World(vx.Scene.load(name), config.seed), config)
-    predictor = explorer.agent.predictor
-    predict = predictor.predict
     gains: list[np.ndarray] = []  # the standalone gains of the views predicted since the last plan
     largest = {"per_ray": 0.0, "one": 0.0}
-    rays = len(predictor.rays)
+    trees = []
 
-    def predict_and_keep(poses):
-        views = predict(poses)
-        gains.append(views.gain)
-        counts = np.diff(views.offsets)
-        if len(counts):
-            largest["per_ray"] = max(largest["per_ray"], float(counts.max()) / rays)
-        if views.num_measurements:
-            largest["one"] = max(largest["one"], float(np.max(0.5 * np.log1p(views.prior_var * views.meas_precision))))
-        return views
+    def keep_gains(explorer):
+        predictor = explorer.agent.predictor
+        predict = predictor.predict
 
-    predictor.predict = predict_and_keep
-    trees, planned = [], [0]
+        def predict_and_keep(poses, path=None):
+            views = predict(poses, path)
+            gains.append(views.gain)
+            counts = np.diff(views.offsets)
+            if len(counts):
+                largest["per_ray"] = max(largest["per_ray"], float(counts.max()) / len(predictor.rays))
+            if views.num_measurements:
+                largest["one"] = max(largest["one"],
+                                     float(np.max(0.5 * np.log1p(views.prior_var * views.meas_precision))))
+            return views
 
-    def on_step(rec, plan, depth):
-        if plan is not None:
-            planned[0] += 1
-            if warmup < planned[0] <= warmup + steps:
-                trees.append((plan.parent, plan.values, np.concatenate([[0.0]] + gains)))
-            if planned[0] == warmup + steps:
-                explorer.stop_requested = True
+        predictor.predict = predict_and_keep
+
+    def on_plan(plan, counted):
+        if counted:
+            trees.append((plan.parent, plan.values, np.concatenate([[0.0]] + gains)))
         gains.clear()
 
-    explorer.run(on_step)
+    # Branch-and-bound off: every node's path value, the same plans (it is exact).
+    explorer = explore_planned(name, warmup, steps, on_plan, {"planner": {"branch_and_bound": False}},
+                               setup=keep_gains)
+    rays = len(explorer.agent.predictor.rays)
     cap = rays * largest["per_ray"] * largest["one"]
     rows = []
     for parent, values, gain in trees:

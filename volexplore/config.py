@@ -249,6 +249,9 @@ class PlannerConfig:
     info_min: float | None = None
     sigma0: float = 1.0  #: pseudo-prior standard deviation of unseen voxels (Sec. V), m; the paper: 0.001
     branch_and_bound: bool = True  #: prune branches that cannot beat the best path (same result)
+    #: the recursion after eq. (21): a view's predicted depths (eq. 13) weigh the voxels with the
+    #: precisions its path's earlier views predict (eq. 14), not the map's alone
+    path_recursion: bool = False
     prune_distance: float = 0.2  #: overlap pruning: position cell of a node, m
     prune_angle_deg: float = 30.0  #: overlap pruning: heading (and pitch) cell of a node, degrees
     collision_samples: int = 4  #: poses checked along each primitive

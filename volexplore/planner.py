@@ -27,8 +27,9 @@ import numpy as np
 
 from .config import PlannerConfig, mode_default
 from .errors import ConfigError
+from .kernels import prediction as P
 from .kernels.prediction import tree_values
-from .predictor import MeasurementPredictor
+from .predictor import MeasurementPredictor, PathPrecision
 from .robot import MotionPrimitive
 from .se3 import propagate_batch, so3_log
 
@@ -226,6 +227,7 @@ class TreePlanner:
         open_nodes = np.array([0], dtype=np.int64)  # the last level: the nodes to expand next
         offsets = [np.zeros(2, dtype=np.int64)]  # the root has no view
         keys, prior, meas, gain = [], [], [], [np.zeros(1)]
+        sorted_parts = []  # per level: its measurements sorted by key (path recursion)
         n_meas = 0
         stages = dict.fromkeys(("expand", "depths", "band", "values"), 0.0)
         horizon = c.horizon
@@ -245,7 +247,9 @@ class TreePlanner:
                 level.extend([built] * len(child))
                 open_nodes = np.arange(first_new, len(poses), dtype=np.int64)
                 if len(child):
-                    views = self.predictor.predict(child @ self.T_body_sensor)
+                    path = self._path_precision(par, parent, offsets, keys, meas, sorted_parts) \
+                        if c.path_recursion and built > 1 else None
+                    views = self.predictor.predict(child @ self.T_body_sensor, path)
                     stages["depths"] += views.depth_time_s
                     stages["band"] += views.band_time_s
                     offsets.append(views.offsets[1:] + n_meas)
@@ -254,6 +258,7 @@ class TreePlanner:
                     prior.append(views.prior_var)
                     meas.append(views.meas_precision)
                     gain.append(views.gain)
+                    sorted_parts.append(None)  # sorted by key when a later level needs it
             t0 = time.perf_counter()
             values, best, visited = self._evaluate(parent, level, offsets, keys, prior, meas, gain, built)
             stages["values"] += time.perf_counter() - t0
@@ -269,6 +274,22 @@ class TreePlanner:
         return Plan(first, best_value, node_poses[[0] + path], node_poses, parent_a, values, horizon, n_meas,
                     stages["depths"] + stages["band"], time.perf_counter() - t_start, visited + 1,  # + the root
                     np.asarray(prim, dtype=np.int64), stage_times_s=stages)
+
+    def _path_precision(self, par, parent, offsets, keys, meas, sorted_parts):
+        """The earlier views of each new view's path (its parent ``par`` and up to the root)
+        and their predicted precisions, for the recursion after eq. (21)."""
+        for i, part in enumerate(sorted_parts):
+            if part is None:
+                local = np.concatenate([[0], offsets[i + 1] - offsets[i][-1]])  # the level's own
+                sorted_parts[i] = P.sort_by_key(local, keys[i], meas[i])
+        earlier = np.full((len(par), len(sorted_parts)), -1, dtype=np.int64)
+        parent_a = np.asarray(parent, dtype=np.int64)
+        node = np.asarray(par, dtype=np.int64)
+        for i in range(len(sorted_parts)):  # parent first, then up the path
+            earlier[:, i] = np.where(node > 0, node, -1)
+            node = np.where(node > 0, parent_a[np.maximum(node, 0)], 0)
+        return PathPrecision(np.concatenate([p[0] for p in sorted_parts]),
+                             np.concatenate([p[1] for p in sorted_parts]), np.concatenate(offsets), earlier)
 
     def _evaluate(self, parent, level, offsets, keys, prior, meas, gain, max_level):
         n = len(parent)

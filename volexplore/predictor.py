@@ -50,6 +50,32 @@ class PredictedViews:
         return int(self.offsets[-1])
 
 
+@dataclass
+class PathPrecision:
+    """What the earlier views of each view's path add to the map's precision, for the
+    recursion after eq. (21): at step t of a path, eq. (13) weighs the voxels with
+    sigma_{t-1}^-2, the map's precision plus the predicted ``1 / (w zeta^2)`` of steps 1 .. t-1
+    (eq. 14; the means stay the map's, as the paper says).
+
+    Node ``a``'s predicted measurements, sorted by key, are
+    ``keys/precision[offsets[a]:offsets[a + 1]]``; ``earlier[v]`` lists the nodes before view
+    ``v`` on its path (-1 pads)."""
+
+    keys: np.ndarray  # int64
+    precision: np.ndarray  # float64
+    offsets: np.ndarray  # int64, (nodes + 1,)
+    earlier: np.ndarray  # int64, (V, longest path before a view)
+
+    @staticmethod
+    def none(num_views: int) -> "PathPrecision":
+        """Every view from the map alone (no earlier views)."""
+        return PathPrecision(np.zeros(0, np.int64), np.zeros(0), np.zeros(1, np.int64),
+                             np.full((num_views, 0), -1, np.int64))
+
+    def as_tuple(self) -> tuple:
+        return (self.keys, self.precision, self.offsets, self.earlier)
+
+
 class MeasurementPredictor:
     """Predicts the measurements of hypothetical views from a :class:`GaussianTSDF`.
 
@@ -93,13 +119,20 @@ class MeasurementPredictor:
         """Take a new snapshot of the map (call after every integration)."""
         self._view = self.tsdf.view()
 
-    def predict(self, poses: np.ndarray) -> PredictedViews:
+    def predict(self, poses: np.ndarray, path: PathPrecision | None = None) -> PredictedViews:
         """Predicted measurements of views from ``poses`` (V, 4, 4) world-from-sensor:
         the depths of every view (eq. 12-13), then the band measurements (eq. 14) chunk
-        by chunk through a reused workspace, packed into the result as they come."""
+        by chunk through a reused workspace, packed into the result as they come.
+
+        ``path``: the earlier views of each view's path, whose predicted precisions the
+        depths of eq. (13) weigh in (the recursion after eq. 21); None: the map's alone."""
         if self._view is None:
             self.refresh()
         poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+        if path is None:
+            path = PathPrecision.none(len(poses))
+        elif path.earlier.shape[0] != len(poses):
+            raise InputError(f"path: {path.earlier.shape[0]} rows of earlier views for {len(poses)} poses")
         view, t = self._view, self.tsdf
         t0 = time.perf_counter()
         layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
@@ -107,7 +140,7 @@ class MeasurementPredictor:
             self.kind, self.params, self.rays, poses, view.key_origin, view.table, view.block_free,
             view.block_resolution, view.voxel_size, view.mean, view.precision, view.state, self.lo, self.hi,
             self.sensor.min_range, self.sensor.max_range, t.trunc_pos, t.trunc_neg, t.normal_corrected,
-            t.incidence_floor, layer_z, self.block_lo, self.block_n, self.max_blocks)
+            t.incidence_floor, layer_z, self.block_lo, self.block_n, self.max_blocks, path.as_tuple())
         t1 = time.perf_counter()
         # Each view may write at most every voxel of its blocks: the result is allocated for
         # that bound (its pages are only touched where measurements land).

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
-from .config import Config, load_config
+from .config import Config, config_from_dict, load_config
 from .coverage import ObservableSet
 from .errors import VolexploreError
 from .evaluation import reconstruction_quality
@@ -64,6 +64,32 @@ def scene_config(scene_name: str, path: Path | None) -> Config:
     if path is not None:
         config = load_config(path, base=config)
     return config
+
+
+def explore_planned(scene_name: str, warmup: int, steps: int, on_plan, overrides: dict | None = None,
+                    setup=None) -> Explorer:
+    """Explore the builtin ``scene_name`` with its own configuration (``overrides``, a
+    nested dict, on top) for ``warmup + steps`` planned steps, for the benchmarks of
+    ``tools/``: ``on_plan(plan, counted)`` gets every plan, ``counted`` for the last
+    ``steps`` of them (the start's look-around has no plans).  ``setup(explorer)`` runs
+    before the first step."""
+    explore = {"max_steps": warmup + steps + 40, "patience": 10 ** 6}
+    config = config_from_dict({**(overrides or {}), "explore": {**(overrides or {}).get("explore", {}), **explore}},
+                              base=scene_config(scene_name, None))
+    explorer = Explorer(World(Scene.load(scene_name), config.seed), config)
+    if setup is not None:
+        setup(explorer)
+    planned = [0]
+
+    def on_step(rec, plan, depth):
+        if plan is not None:
+            planned[0] += 1
+            on_plan(plan, warmup < planned[0] <= warmup + steps)
+            if planned[0] == warmup + steps:
+                explorer.stop_requested = True
+
+    explorer.run(on_step)
+    return explorer
 
 
 def write_json(path: Path, data: dict) -> None:

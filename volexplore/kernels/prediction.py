@@ -24,12 +24,14 @@ FRONTIER = 2
 
 @njit(cache=True, error_model="numpy")
 def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block_free, res, vs, mean,
-                 precision, state, lo, hi, min_range, max_t, trunc_neg, layer_z):
+                 precision, state, lo, hi, min_range, max_t, trunc_neg, layer_z, path, v):
     """March one ray through the map (3D DDA).  Returns (depth, kind): the expected
     surface of eq. (12)-(13) (precision-weighted Laplace estimate over the run of
     TSDF voxels around the first zero crossing of the mean), a frontier (the first
     unseen voxel at or beyond the minimum range: a surface with mean 0, Sec. V), or no
-    return."""
+    return.  The weights of eq. (13) are the map's precisions plus, after eq. (21), the
+    predicted precisions of the earlier views of view ``v``'s path (``path``, see
+    :func:`path_precision`; no earlier views: the map's alone)."""
     planar = layer_z == layer_z  # the 2D slice: rays stay in their layer
     ix = int(round(ox / vs))
     iy = int(round(oy / vs))
@@ -115,6 +117,8 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block
                 if crossed and zi > z_cross + trunc_neg:
                     return sum_wr / sum_w, SURFACE
                 w = np.float64(precision[idx])
+                if path[3].shape[1]:  # sigma_{t-1}^-2: the path's earlier views add theirs (eq. 14)
+                    w += path_precision(path, v, voxel_key(ix, iy, iz))
                 mu = np.float64(mean[idx])
                 sum_w += w
                 sum_wr += w * (mu + zi)  # eq. (13)
@@ -153,10 +157,44 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block
     return np.nan, NO_RETURN
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def path_precision(path, v, key):
+    """The precision that the earlier views of view ``v``'s path add to voxel ``key`` (eq. 14
+    summed over them).  ``path = (keys, precision, offsets, earlier)``: node ``a``'s
+    measurements, sorted by key, are ``keys/precision[offsets[a]:offsets[a + 1]]``;
+    ``earlier[v]`` lists the nodes of view ``v``'s path before it (-1 pads)."""
+    keys, prec, offsets, earlier = path
+    total = 0.0
+    for i in range(earlier.shape[1]):
+        a = earlier[v, i]
+        if a < 0:
+            break
+        s, e = offsets[a], offsets[a + 1]
+        j = s + np.searchsorted(keys[s:e], key)
+        if j < e and keys[j] == key:
+            total += prec[j]
+    return total
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def sort_by_key(offsets, keys, meas):
+    """Each segment ``[offsets[n], offsets[n + 1])`` of ``keys``/``meas`` sorted by key
+    (the layout :func:`path_precision` searches)."""
+    out_keys = np.empty_like(keys)
+    out_meas = np.empty_like(meas)
+    for n in prange(offsets.shape[0] - 1):
+        s, e = offsets[n], offsets[n + 1]
+        order = np.argsort(keys[s:e])
+        for i in range(e - s):
+            out_keys[s + i] = keys[s + order[i]]
+            out_meas[s + i] = meas[s + order[i]]
+    return out_keys, out_meas
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def predict_depths(kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state,
                    lo, hi, min_range, max_range, trunc_pos, trunc_neg, corrected, incidence_floor, layer_z, block_lo,
-                   block_n, max_blocks):
+                   block_n, max_blocks, path):
     """Predicted depth of every ray of every view (eq. 12-13, frontiers of Sec. V), its
     incidence factor on the predicted surface, and the blocks that each view's truncation
     bands reach (other than blocks seen free throughout, where nothing can be measured).
@@ -169,7 +207,10 @@ def predict_depths(kind, params, rays, poses, key_origin, table, block_free, res
     inside the exploration bounds (block coordinates ``block_lo + [0, block_n)``), are
     listed per view as linear indices into that box of blocks.
 
-    Where the map is not ``corrected`` (eq. (7) as printed) every factor is 1.
+    Where the map is not ``corrected`` (eq. (7) as printed) every factor is 1.  ``path``:
+    the earlier views of each view's path and their predicted measurements (see
+    :func:`path_precision`), for the recursion after eq. (21); ``earlier`` of shape (P, 0):
+    every view from the map alone.
 
     Returns ``depth (P, R)`` (NaN = no return), ``ret_kind (P, R)``, ``factors (P, R)``,
     ``normals (P, R, 3)`` (the surface's unit normals, zero where there are none, for the
@@ -186,14 +227,14 @@ def predict_depths(kind, params, rays, poses, key_origin, table, block_free, res
         num_blocks[v] = _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res, vs, mean,
                                     precision, state, lo, hi, min_range, max_range, trunc_pos, trunc_neg,
                                     corrected, incidence_floor, layer_z, block_lo, block_n, depth, ret_kind, factors, normals,
-                                    blocks)
+                                    blocks, path)
     return depth, ret_kind, factors, normals, blocks, num_blocks
 
 
 @njit(cache=True, error_model="numpy")
 def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state, lo,
                 hi, min_range, max_range, trunc_pos, trunc_neg, corrected, incidence_floor, layer_z, block_lo, block_n,
-                depth, ret_kind, factors, normals, blocks):
+                depth, ret_kind, factors, normals, blocks, path):
     """View ``v`` of :func:`predict_depths`; returns its number of blocks."""
     n_rays = rays.shape[0]
     R = poses[v, :3, :3]
@@ -209,7 +250,7 @@ def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res
         dy = R[1, 0] * rays[j, 0] + R[1, 1] * rays[j, 1] + R[1, 2] * rays[j, 2]
         dz = R[2, 0] * rays[j, 0] + R[2, 1] * rays[j, 1] + R[2, 2] * rays[j, 2]
         d, k = _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block_free, res, vs,
-                            mean, precision, state, lo, hi, min_range, max_range, trunc_neg, layer_z)
+                            mean, precision, state, lo, hi, min_range, max_range, trunc_neg, layer_z, path, v)
         if k == NO_RETURN or not min_range <= d <= max_range:
             continue
         depth[v, j] = d
