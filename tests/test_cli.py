@@ -168,3 +168,22 @@ def test_the_building_is_the_office_mesh_without_bounds():
     (lo, hi), source = exploration_bounds(building, world)
     assert source == "scene" and np.all(hi - lo > [58.0, 48.0, 2.8])  # about 58 x 48 m of one floor
     assert step_budget(building.explore, (lo, hi), planar=False) > 10000
+
+
+def test_a_command_says_when_it_will_compile_the_kernels(tmp_path, capsys, monkeypatch):
+    """Before its first steps, a command that runs the kernels says on stderr when their
+    cache is cold (one line); with a warm cache, or for a command that only reads results,
+    it says nothing."""
+    import volexplore.kernels as kernels
+
+    monkeypatch.setattr(kernels, "uncached_kernels", lambda: ["volexplore.kernels.prediction:tree_values"])
+    assert main(["view", str(tmp_path / "missing.rrd")]) == 2  # reads a recording: no kernels
+    assert "numba" not in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[planner]\nhorizn = 3\n")  # fails fast, after the notice
+    assert main(["explore", "circles", "--config", str(bad), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 2 and "1 of" in err and "not in their cache yet" in err and "horizn" in err
+    monkeypatch.setattr(kernels, "uncached_kernels", lambda: [])
+    assert main(["explore", "circles", "--config", str(bad), "--quiet"]) == 2
+    assert "numba" not in capsys.readouterr().err

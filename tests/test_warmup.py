@@ -8,21 +8,14 @@ from pathlib import Path
 
 TOOL = Path(__file__).resolve().parents[1] / "tools" / "warmup.py"
 
-# The kernels a run calls from Python (the others are compiled into these).
-TOP_LEVEL = ["volexplore.kernels.integration:incidence_factors", "volexplore.kernels.integration:depth_tiles",
-             "volexplore.kernels.integration:candidate_blocks", "volexplore.kernels.integration:integrate_blocks",
-             "volexplore.kernels.queries:ball_known_free", "volexplore.kernels.queries:frontier_keys",
-             "volexplore.kernels.queries:visible_unknown", "volexplore.kernels.queries:near_tsdf",
-             "volexplore.kernels.prediction:predict_depths", "volexplore.kernels.prediction:band_measurements",
-             "volexplore.kernels.prediction:pack", "volexplore.kernels.prediction:tree_values",
-             "volexplore.frontier:wavefront"]
+from volexplore.kernels import TOP_LEVEL, uncached_kernels
 
 PROBE = f"""
 import importlib, runpy, sys
 tool = runpy.run_path({str(TOOL)!r})
 for half in tool["HALVES"]:
     tool["compile_half"](half)
-for name in {TOP_LEVEL!r}:
+for name in {list(TOP_LEVEL)!r}:
     module, attr = name.split(":")
     if not getattr(importlib.import_module(module), attr).signatures:
         print("not compiled:", name)
@@ -38,3 +31,16 @@ def test_the_two_halves_compile_every_top_level_kernel():
 def test_an_unknown_argument_is_a_one_line_usage_error():
     out = subprocess.run([sys.executable, str(TOOL), "--half", "everything"], capture_output=True, text=True)
     assert out.returncode != 0 and "usage:" in out.stderr and out.stderr.count("\n") == 1
+
+
+def test_a_cold_cache_is_told_apart_from_a_warm_one(tmp_path):
+    """The notice of the first compilation reads numba's cache index: with an empty cache
+    directory every top-level kernel is uncached; in the tree's own cache (filled by the
+    suite's runs, or tools/warmup.py) none is."""
+    probe = "from volexplore.kernels import uncached_kernels; print(len(uncached_kernels()))"
+    env = {**__import__("os").environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    cold = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=300)
+    assert cold.returncode == 0, cold.stderr[-2000:]
+    assert int(cold.stdout) == len(TOP_LEVEL)
+    subprocess.run([sys.executable, "-c", PROBE], check=True, capture_output=True, timeout=900)  # warm it
+    assert uncached_kernels() == []

@@ -13,6 +13,8 @@ measurements, path values), each in 2D (the Intel scene's settings) and 3D (the 
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import subprocess
 import sys
 import time
@@ -65,6 +67,10 @@ def compile_half(half: str) -> None:
         # collision rule, which the plan loads).
         for explorer in explorers:
             explorer.agent.planner.plan(explorer.T_world_body)
+            # ... and with the path recursion after eq. (21) (planner.path_recursion)
+            twin = copy.copy(explorer.agent.planner)
+            twin.config = dataclasses.replace(twin.config, path_recursion=True)
+            twin.plan(explorer.T_world_body)
 
 
 def main() -> None:

@@ -231,9 +231,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: the commands that run the numba kernels (the others read results)
+COMPILING = ("map", "explore", "reproduce", "sweep")
+
+
+def note_first_compilation() -> None:
+    """Say on stderr, before a command starts, when its first steps will compile the
+    numba kernels (an empty cache: a fresh install, or a kernel changed since)."""
+    from .kernels import TOP_LEVEL, uncached_kernels
+
+    missing = uncached_kernels()
+    if missing:
+        print(f"volexplore: {len(missing)} of {len(TOP_LEVEL)} numba kernels are not in their cache yet: the first "
+              "steps compile them (one to two minutes on 2 cores, once; tools/warmup.py does it ahead)",
+              file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        if args.command in COMPILING:
+            note_first_compilation()
         return args.func(args)
     except VolexploreError as exc:
         print(f"volexplore: error: {exc}", file=sys.stderr)

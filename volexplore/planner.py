@@ -27,8 +27,7 @@ import numpy as np
 
 from .config import PlannerConfig, mode_default
 from .errors import ConfigError
-from .kernels import prediction as P
-from .kernels.prediction import tree_values
+from .kernels.prediction import sort_by_key, tree_values
 from .predictor import MeasurementPredictor, PathPrecision
 from .robot import MotionPrimitive
 from .se3 import propagate_batch, so3_log
@@ -247,8 +246,10 @@ class TreePlanner:
                 level.extend([built] * len(child))
                 open_nodes = np.arange(first_new, len(poses), dtype=np.int64)
                 if len(child):
+                    t0 = time.perf_counter()
                     path = self._path_precision(par, parent, offsets, keys, meas, sorted_parts) \
                         if c.path_recursion and built > 1 else None
+                    stages["depths"] += time.perf_counter() - t0  # (the recursion's part of eq. 13)
                     views = self.predictor.predict(child @ self.T_body_sensor, path)
                     stages["depths"] += views.depth_time_s
                     stages["band"] += views.band_time_s
@@ -281,7 +282,7 @@ class TreePlanner:
         for i, part in enumerate(sorted_parts):
             if part is None:
                 local = np.concatenate([[0], offsets[i + 1] - offsets[i][-1]])  # the level's own
-                sorted_parts[i] = P.sort_by_key(local, keys[i], meas[i])
+                sorted_parts[i] = sort_by_key(local, keys[i], meas[i])
         earlier = np.full((len(par), len(sorted_parts)), -1, dtype=np.int64)
         parent_a = np.asarray(parent, dtype=np.int64)
         node = np.asarray(par, dtype=np.int64)
