@@ -269,6 +269,24 @@ def test_a_plan_says_where_its_time_went():
     assert plan.predict_time_s == stages["depths"] + stages["band"]
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_a_plan_counts_its_expanded_predicted_and_skipped_nodes(seed):
+    """Per planning step: the nodes the tree expanded (children generated: every node above
+    the last level, or every node where the last expansion added none), the nodes whose
+    views were predicted (all but the root, as long as pruning comes after prediction) and
+    those whose values branch-and-bound skipped."""
+    ex = explorer_after(seed, 3 + seed)
+    plan = ex.agent.planner.plan(ex.T_world_body)
+    level = np.zeros(plan.num_nodes, dtype=np.int64)
+    for k in range(1, plan.num_nodes):
+        level[k] = level[plan.parent[k]] + 1
+    assert plan.num_nodes > 20 and level.max() >= 2
+    assert plan.expanded in (int((level < level.max()).sum()), plan.num_nodes)
+    assert plan.expanded >= len(set(plan.parent[1:].tolist()))
+    assert plan.predicted == plan.num_nodes - 1
+    assert 0 <= plan.num_pruned < plan.num_nodes
+
+
 def test_horizon_extends_while_information_is_below_info_min():
     ex = explorer_after(0, 3)
     prims = ex.agent.planner.primitives

@@ -1,5 +1,6 @@
-"""Planning speed: median planning step time, tree size, the nodes whose path values
-branch-and-bound skipped, and predicted voxel measurements per second, for the 2D Intel
+"""Planning speed: median planning step time, tree size, the nodes expanded and those whose
+views were predicted, the nodes whose path values branch-and-bound skipped, and predicted
+voxel measurements per second, for the 2D Intel
 map and for 3D on the office; then where a step's time goes (the share of each stage:
 the tree's expansion with the collision rule, depth prediction, band measurements, path
 values).
@@ -32,6 +33,8 @@ def bench(name: str, warmup: int, steps: int, overrides: dict | None = None) -> 
         "steps": len(plans),
         "median_plan_ms": 1000 * statistics.median(p.plan_time_s for p in plans),
         "median_nodes": statistics.median(p.num_nodes for p in plans),
+        "median_expanded": statistics.median(p.expanded for p in plans),
+        "median_predicted": statistics.median(p.predicted for p in plans),
         # every node's view is predicted; branch-and-bound skips only the values of some
         "median_pruned": statistics.median(p.num_pruned for p in plans),
         "median_horizon": statistics.median(p.horizon for p in plans),
@@ -48,12 +51,13 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=40, help="exploration steps before timing")
     parser.add_argument("--steps", type=int, default=20, help="planning steps timed")
     args = parser.parse_args()
-    print(f"{'scene':>8} {'mode':>4} {'steps':>5} {'median plan ms':>14} {'tree nodes':>10} {'pruned':>6} "
+    print(f"{'scene':>8} {'mode':>4} {'steps':>5} {'median plan ms':>14} {'tree nodes':>10} {'expanded':>8} "
+          f"{'predicted':>9} {'pruned':>6} "
           f"{'horizon':>7} {'predicted voxel meas/s':>22} {'planning sensor':>16}")
     results = [bench(name, args.warmup, args.steps) for name in ("intel", "office")]
     for r in results:
         print(f"{r['scene']:>8} {r['mode']:>4} {r['steps']:>5} {r['median_plan_ms']:14.1f} {r['median_nodes']:10.0f} "
-              f"{r['median_pruned']:6.1f} {r['median_horizon']:7.0f} {r['meas_per_s']:22.3g} {r['sensor']:>16}")
+              f"{r['median_expanded']:8.0f} {r['median_predicted']:9.0f} {r['median_pruned']:6.1f} {r['median_horizon']:7.0f} {r['meas_per_s']:22.3g} {r['sensor']:>16}")
     print("\nwhere a planning step's time goes (share of the summed plan times):")
     stages = list(results[0]["shares"])
     print(f"{'scene':>8} " + " ".join(f"{s:>8}" for s in stages + ["other"]))

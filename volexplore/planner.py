@@ -53,6 +53,8 @@ class Plan:
     #: seconds per stage of the tree planner's step: "expand" (eq. 2 and the collision rule),
     #: "depths" (eq. 12-13), "band" (eq. 14), "values" (eq. 21-22 with branch-and-bound)
     stage_times_s: dict = field(default_factory=dict)
+    expanded: int | None = None  #: nodes whose children the tree generated (the tree planner; None for others)
+    predicted: int | None = None  #: nodes whose views were predicted (eq. 12-14; the tree planner)
 
     @property
     def num_nodes(self) -> int:
@@ -230,12 +232,13 @@ class TreePlanner:
         n_meas = 0
         stages = dict.fromkeys(("expand", "depths", "band", "values"), 0.0)
         horizon = c.horizon
-        built = 0
+        built = expanded = predicted = 0
         while True:
             while built < horizon and len(open_nodes) and len(poses) < c.max_nodes:
                 t0 = time.perf_counter()
                 par, mi, child = self.tree.expand(open_nodes, poses, seen)
                 stages["expand"] += time.perf_counter() - t0
+                expanded += len(open_nodes)
                 child = child[: max(0, c.max_nodes - len(poses))]
                 par, mi = par[: len(child)], mi[: len(child)]
                 built += 1
@@ -251,6 +254,7 @@ class TreePlanner:
                         if c.path_recursion and built > 1 else None
                     stages["depths"] += time.perf_counter() - t0  # (the recursion's part of eq. 13)
                     views = self.predictor.predict(child @ self.T_body_sensor, path)
+                    predicted += len(child)
                     stages["depths"] += views.depth_time_s
                     stages["band"] += views.band_time_s
                     offsets.append(views.offsets[1:] + n_meas)
@@ -274,7 +278,7 @@ class TreePlanner:
         first = self.primitives[prim[path[0]]] if path else None
         return Plan(first, best_value, node_poses[[0] + path], node_poses, parent_a, values, horizon, n_meas,
                     stages["depths"] + stages["band"], time.perf_counter() - t_start, visited + 1,  # + the root
-                    np.asarray(prim, dtype=np.int64), stage_times_s=stages)
+                    np.asarray(prim, dtype=np.int64), stage_times_s=stages, expanded=expanded, predicted=predicted)
 
     def _path_precision(self, par, parent, offsets, keys, meas, sorted_parts):
         """The earlier views of each new view's path (its parent ``par`` and up to the root)

@@ -90,7 +90,8 @@ MAX_DEPTH_WIDTH = 320
 TRAJECTORY_BUCKET = 100
 KNOWN_METRICS = ("entropy", "average_entropy", "tsdf_cells", "seen_cells", "coverage",
                  "plan_time_s", "path_length_m", "accuracy_m", "completeness", "map_bytes", "map_blocks",
-                 "seen_volume_m3", "tree_nodes", "nodes_pruned", "plan_expand_s", "plan_depths_s", "plan_band_s",
+                 "seen_volume_m3", "tree_nodes", "nodes_expanded", "nodes_predicted", "nodes_pruned", "plan_expand_s",
+                 "plan_depths_s", "plan_band_s",
                  "plan_values_s")
 
 UNKNOWN_RGB = np.array([128, 128, 128], np.uint8)
@@ -345,7 +346,8 @@ class Recorder:
                 ts("TSDF cells vs seen cells", "tsdf_cells", "seen_cells")]
         tabs = [ts("Coverage", "coverage"), ts("Plan time [s]", "plan_time_s"),
                 ts("Plan stages [s]", "plan_expand_s", "plan_depths_s", "plan_band_s", "plan_values_s"),
-                ts("Tree nodes, and those branch-and-bound skipped", "tree_nodes", "nodes_pruned"),
+                ts("Tree nodes: all, expanded, predicted, and those branch-and-bound skipped", "tree_nodes",
+                   "nodes_expanded", "nodes_predicted", "nodes_pruned"),
                 ts("Path length [m]", "path_length_m")]
         if not self.two_d:  # reconstruction quality and memory, logged at the map rate
             tabs += [ts("Accuracy [m]", "accuracy_m"), ts("Completeness", "completeness"),

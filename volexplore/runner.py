@@ -309,7 +309,7 @@ def _log_step(recorder: Recorder, explorer: Explorer, rec: StepRecord, plan: Pla
     if plan is not None:
         metrics.update(plan_time_s=rec.plan_time_s, best_value=rec.best_value, tree_nodes=rec.tree_nodes,
                        horizon=rec.horizon, frontier_step=float(rec.frontier_step),
-                       nodes_pruned=plan.num_pruned)
+                       nodes_pruned=plan.num_pruned, nodes_expanded=plan.expanded, nodes_predicted=plan.predicted)
         metrics.update({f"plan_{stage}_s": t for stage, t in plan.stage_times_s.items()})
     metrics = {k: float(v) for k, v in metrics.items() if v is not None and np.isfinite(v)}
     recorder.log_step(rec.step, rec.sim_time_s, T_world_body=rec.T_world_body, T_world_sensor=rec.T_world_sensor,
