@@ -37,3 +37,14 @@ def test_the_subtree_under_a_node():
     assert list(TOOL["subtree"](parent, 1)) == [1, 3, 4, 5]
     assert list(TOOL["subtree"](parent, 2)) == [2, 6]
     assert list(TOOL["subtree"](parent, 5)) == [5]
+
+
+def test_packed_keys_are_the_kernels_and_unpack_back():
+    """``pack_voxel_keys`` (the tool's block keys) is the kernels' ``voxel_key`` for arrays,
+    negative indices included, and ``unpack_voxel_keys`` inverts it."""
+    from volexplore.kernels.voxels import pack_voxel_keys, unpack_voxel_keys, voxel_key
+
+    idx = np.array([[0, 0, 0], [-3, 7, 12], [1000, -1000, 5], [-(1 << 19), 1 << 19, -1]], dtype=np.int64)
+    keys = pack_voxel_keys(idx)
+    assert list(keys) == [voxel_key(*map(int, row)) for row in idx]
+    np.testing.assert_array_equal(unpack_voxel_keys(keys), idx)

@@ -20,14 +20,8 @@ import argparse
 
 import numpy as np
 
-from volexplore.kernels.voxels import unpack_voxel_keys
+from volexplore.kernels.voxels import pack_voxel_keys, unpack_voxel_keys
 from volexplore.runner import explore_planned
-
-
-def pack_blocks(coords: np.ndarray) -> np.ndarray:
-    """One int64 per block coordinate (N, 3) (21 bits per axis)."""
-    c = np.asarray(coords, dtype=np.int64) + (1 << 20)
-    return (c[:, 0] << 42) | (c[:, 1] << 21) | c[:, 2]
 
 
 def snapshot(tsdf) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
@@ -35,7 +29,7 @@ def snapshot(tsdf) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
     v = tsdf.view()
     where = np.argwhere(v.table >= 0)
     slots = v.table[tuple(where.T)]
-    keys = pack_blocks(where + v.key_origin)
+    keys = pack_voxel_keys(where + v.key_origin)  # block coordinates, packed as voxel keys are
     order = np.argsort(keys)
     r3 = v.block_resolution ** 3
     return keys[order], tuple(a.reshape(-1, r3)[slots[order]].copy() for a in (v.mean, v.precision, v.state))
@@ -69,19 +63,19 @@ def subtree(parent: np.ndarray, top: int) -> np.ndarray:
 
 def measure(name: str, warmup: int, steps: int) -> dict:
     views: list = []  # the views predicted since the last plan, in node order
-    state = {"previous": None, "snapshot": None, "res": 8}
+    state = {"previous": None, "snapshot": None}
     rows = []
 
     def hook(explorer):
         agent = explorer.agent
-        state["res"] = agent.tsdf.block_resolution
+        res = agent.tsdf.block_resolution
         predict, plan = agent.predictor.predict, agent.planner.plan
 
         def predict_and_keep(poses, path=None):
             out = predict(poses, path)
             for v in range(len(out.offsets) - 1):
                 voxels = unpack_voxel_keys(out.keys[out.offsets[v]:out.offsets[v + 1]])
-                views.append(np.unique(pack_blocks(np.floor_divide(voxels, state["res"]))))
+                views.append(np.unique(pack_voxel_keys(np.floor_divide(voxels, res))))
             return out
 
         def plan_and_count(T_world_body):

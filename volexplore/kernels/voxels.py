@@ -25,6 +25,12 @@ def voxel_key(ix, iy, iz):
     return ((ix + KEY_OFFSET) << 42) | ((iy + KEY_OFFSET) << 21) | (iz + KEY_OFFSET)
 
 
+def pack_voxel_keys(indices: np.ndarray) -> np.ndarray:
+    """The packed keys (N,) int64 of voxel (or block) indices (N, 3): :func:`voxel_key` for arrays."""
+    c = np.asarray(indices, dtype=np.int64) + KEY_OFFSET
+    return (c[:, 0] << 42) | (c[:, 1] << 21) | c[:, 2]
+
+
 def unpack_voxel_keys(keys: np.ndarray) -> np.ndarray:
     """The voxel indices (N, 3) int64 of packed keys (:func:`voxel_key`)."""
     keys = np.asarray(keys, dtype=np.int64)
