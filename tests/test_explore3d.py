@@ -44,6 +44,59 @@ max_horizon = 3
 """
 
 
+def _seen_directions(poses, hfov_deg, vfov_deg, directions):
+    """Which unit directions (N, 3), world frame from the camera's centre, lie inside the
+    camera's field of view at one of ``poses`` (world from body)."""
+    from volexplore.robot import T_BODY_CAMERA
+
+    tx, ty = np.tan(np.radians(hfov_deg / 2)), np.tan(np.radians(vfov_deg / 2))
+    seen = np.zeros(len(directions), dtype=bool)
+    for T in poses:
+        d = directions @ (T @ T_BODY_CAMERA)[:3, :3]  # camera from world (RDF), row vectors
+        seen |= (d[:, 2] > 0) & (np.abs(d[:, 0]) <= tx * d[:, 2]) & (np.abs(d[:, 1]) <= ty * d[:, 2])
+    return seen
+
+
+def test_the_look_around_sees_every_heading_from_minus_60_to_plus_60_degrees_of_elevation():
+    """The start's look-around (Agent.look_around): full turns at three tilts, the tilted
+    ones about the world's vertical, so that every heading is seen between -62 and +62
+    degrees of elevation (45 degree vertical field of view, tilts of 40 degrees).  The
+    primitives' own yaw, tilted, swings the pitch (eq. 2) and leaves directions unseen."""
+    from volexplore.agent import Agent
+    from volexplore.config import Config
+    from volexplore.robot import full_turn
+    from volexplore.se3 import pose_from_xyz_yaw
+    from volexplore.sensors import build_sensor
+
+    config = Config().for_mode(planar=False)
+    sensor = build_sensor(config.sensor, planar=False)
+    agent = Agent(config, sensor, (np.zeros(3), np.full(3, 10.0)), planar=False)
+    T0 = pose_from_xyz_yaw(5.0, 5.0, 1.0, 0.7)
+    sequence = agent.look_around(T0)
+    assert len(sequence) == 32 and all(p.length == 0.0 for p in sequence)
+    poses = [T0]
+    for primitive in sequence:
+        poses.append(primitive.end_pose(poses[-1]))
+    elevation = np.degrees(np.arcsin([T[2, 0] for T in poses]))  # camera axis = body +x
+    np.testing.assert_allclose(poses[-1][:3, :3] @ poses[-1][:3, :3].T, np.eye(3), atol=1e-12)
+    assert abs(elevation[-1]) < 1e-9  # level again at the end
+    turning = [k for k, p in enumerate(sequence, start=1) if "yaw" in p.name]
+    assert len(turning) == 3 * len(full_turn(agent.primitives))
+    assert sorted({round(e, 6) for e in elevation[turning]}) == pytest.approx([-40.1070, 0.0, 40.1070], abs=1e-3)
+    az, el = np.meshgrid(np.radians(np.arange(0, 360, 3)), np.radians(np.arange(-60, 61, 3)))
+    directions = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], -1).reshape(-1, 3)
+    assert _seen_directions(poses, config.sensor.hfov_deg, config.sensor.vfov_deg, directions).all()
+    # the same stages with the body's own yaw: the tilted turns swing the pitch
+    by_name = {p.name: p for p in agent.primitives}
+    turn = full_turn(agent.primitives)
+    up, down = by_name["pitch_up"], by_name["pitch_down"]
+    plain = [up, up] + turn + [down, down] + turn + [down, down] + turn + [up, up]
+    cone = [T0]
+    for primitive in plain:
+        cone.append(primitive.end_pose(cone[-1]))
+    assert not _seen_directions(cone, config.sensor.hfov_deg, config.sensor.vfov_deg, directions).all()
+
+
 @pytest.mark.parametrize("given", [False, True], ids=["derived-bounds-and-start", "toml-bounds-and-start"])
 def test_short_3d_exploration_of_a_mesh_file(tmp_path, given):
     scene = two_rooms(tmp_path / "rooms.ply")

@@ -7,7 +7,10 @@ pinned again (its trajectory unchanged) when the incidence factors' kernel stopp
 on the order in which numba compiled the kernels (``kernels.integration._incidence_row``):
 before, they differed by up to 0.7 % between processes; and again (trajectory unchanged, 0.6 %
 fewer TSDF cells) when the widened band of the normal-corrected map stopped at the end of the
-surface it belongs to (``kernels.integration.foot_seen_free``)."""
+surface it belongs to (``kernels.integration.foot_seen_free``).  The 3D run was pinned anew
+when the start's look-around made its tilted turns about the world's vertical
+(``robot.turn_about_vertical``): the same 32 look-around steps, another trajectory, coverage
+87.6 % against 79.6 % after 40 steps."""
 
 import hashlib
 
@@ -67,7 +70,7 @@ def test_a_short_3d_run_is_the_one_before_the_redesign():
                                "map": {"normal_corrected": True}})  # as recorded (exploration's default is off now)
     out = run_exploration(vx.Scene.from_mesh(two_rooms(), "rooms"), config, scene_label="rooms", progress=False)
     assert fingerprint(out) == {
-        "steps": 40, "look_around_steps": 32, "trajectory_sha256": "0677a60d8dc944f6",
-        "entropy": -599669.7715290266, "tsdf_cells": 140909, "seen_cells": 915724,
-        "coverage": 0.7956300682198482, "path_length_m": 2.8, "min_clearance_m": 0.3904670774936676}
+        "steps": 40, "look_around_steps": 32, "trajectory_sha256": "5ba102050c2f881e",
+        "entropy": -640306.088964211, "tsdf_cells": 153970, "seen_cells": 1166039,
+        "coverage": 0.8762067190114557, "path_length_m": 2.4, "min_clearance_m": 0.4566275477409363}
     assert out["bounds_from"] == "scene"

@@ -14,6 +14,7 @@ from volexplore.robot import (
     differential_drive_primitives,
     se3_primitives,
     sensor_pose,
+    turn_about_vertical,
 )
 from volexplore.se3 import check_pose, pose_from_xyz_yaw
 
@@ -182,3 +183,35 @@ def test_sensor_pose() -> None:
         sensor_pose(np.full((4, 4), np.nan))
     with pytest.raises(InputError, match="T_body_sensor"):
         sensor_pose(T_wb, np.eye(3))
+
+
+def _camera_elevation_deg(T_world_body: np.ndarray) -> float:
+    """Elevation of the camera's optical axis (body +x) above the horizontal."""
+    x = T_world_body[:3, 0]
+    return float(np.degrees(np.arcsin(np.clip(x[2], -1.0, 1.0))))
+
+
+def test_a_turn_about_the_vertical_keeps_the_tilt_and_turns_the_heading() -> None:
+    # eq. (2): the constant body twist omega = omega_z R^T e_z, from a pose tilted 40 degrees
+    # nose up; a plain yaw about the body's z swings the pitch from +40 to -40 degrees.
+    yaw = MotionPrimitive((0.0, 0.0, 0.0), (0.0, 0.0, 0.8), 1.0, "yaw_left")
+    tilt = MotionPrimitive((0.0, 0.0, 0.0), (0.0, -np.radians(40.0), 0.0), 1.0, "pitch_up")
+    T0 = tilt.end_pose(pose_from_xyz_yaw(1.0, 2.0, 1.5, 0.3))
+    assert _camera_elevation_deg(T0) == pytest.approx(40.0)
+    turn = turn_about_vertical(T0, yaw)
+    assert np.linalg.norm(turn.omega) == pytest.approx(0.8) and turn.length == 0.0
+    poses = turn.poses(T0, 8)
+    for k, T in enumerate(poses, start=1):
+        assert _camera_elevation_deg(T) == pytest.approx(40.0, abs=1e-9)
+        heading = np.arctan2(T[1, 0], T[0, 0])
+        assert np.angle(np.exp(1j * (heading - 0.3 - 0.8 * k / 8))) == pytest.approx(0.0, abs=1e-9)
+        np.testing.assert_allclose(T[:3, 3], T0[:3, 3])
+    # the body's own yaw does not keep the tilt: after a quarter turn the camera is level
+    quarter = MotionPrimitive((0.0, 0.0, 0.0), (0.0, 0.0, np.pi / 2), 1.0, "yaw_left")
+    assert _camera_elevation_deg(quarter.end_pose(T0)) == pytest.approx(0.0, abs=1e-9)
+    assert _camera_elevation_deg(turn_about_vertical(T0, quarter).end_pose(T0)) == pytest.approx(40.0)
+    # from a level pose it is the yaw itself
+    level = turn_about_vertical(pose_from_xyz_yaw(0.0, 0.0, 1.0, 1.0), yaw)
+    np.testing.assert_allclose(level.omega, yaw.omega, atol=1e-15)
+    with pytest.raises(InputError, match="in-place yaw"):
+        turn_about_vertical(T0, tilt)

@@ -17,7 +17,7 @@ from .frontier import GoalView, build_global_goals
 from .planner import Plan
 from .planners import build_planner
 from .predictor import build_predictor
-from .robot import T_BODY_CAMERA, MotionPrimitive, build_primitives, full_turn
+from .robot import T_BODY_CAMERA, MotionPrimitive, build_primitives, full_turn, turn_about_vertical
 from .sensors import Sensor
 from .tsdf import MapStatistics, build_tsdf
 
@@ -83,23 +83,36 @@ class Agent:
         if self.global_goals is not None:
             self.global_goals.moved(along)
 
-    def look_around(self) -> list[MotionPrimitive]:
-        """The start's look-around, in the order it is executed: a full turn in place in 2D;
-        in 3D a full turn at each of three tilts: two tilts up (about 40 degrees with the
-        default pitch rate), level, two tilts down, and back.  With a 45 degree vertical field
-        of view that shows every direction from -62 to +62 degrees of elevation, which covers
-        the voxels next to the robot's ball that its first motions sweep.  It stops as soon
-        as a motion that moves the robot is admissible."""
+    def look_around(self, T_world_body: np.ndarray) -> list[MotionPrimitive]:
+        """The start's look-around from ``T_world_body`` (world from body), in the order it
+        is executed: a full turn in place in 2D; in 3D a full turn at each of three tilts:
+        two tilts up (about 40 degrees with the default pitch rate), level, two tilts down,
+        and back.  The tilted turns are made about the world's vertical
+        (:func:`~volexplore.robot.turn_about_vertical`): the primitives' yaw turns about
+        the body's own z axis (eq. 2), and a turn while tilted would swing the camera's
+        pitch from plus to minus the tilt instead of keeping it.  With a 45 degree vertical
+        field of view that shows every heading from -62 to +62 degrees of elevation, which
+        covers the voxels next to the robot's ball that its first motions sweep.  It stops
+        as soon as a motion that moves the robot is admissible."""
         by_name = {p.name: p for p in self.primitives}
         turn = full_turn(self.primitives)
         if not turn or self.planar or "pitch_up" not in by_name:
             return turn
         up, down = by_name["pitch_up"], by_name["pitch_down"]
-        return [up, up] + turn + [down, down] + turn + [down, down] + turn + [up, up]
+        sequence: list[MotionPrimitive] = []
+        T = np.asarray(T_world_body, dtype=np.float64)
+        for stage in ([up, up], "turn", [down, down], "turn", [down, down], "turn", [up, up]):
+            for primitive in (turn if stage == "turn" else stage):
+                if stage == "turn":  # about the world's vertical, at the tilt reached here
+                    primitive = turn_about_vertical(T, primitive)
+                sequence.append(primitive)
+                T = primitive.end_pose(T)
+        return sequence
 
-    def begin_look_around(self) -> None:
-        """Queue the look-around turns before the first motion (``explore.look_around``)."""
-        self._looking = self.look_around()
+    def begin_look_around(self, T_world_body: np.ndarray) -> None:
+        """Queue the look-around from ``T_world_body`` before the first motion
+        (``explore.look_around``)."""
+        self._looking = self.look_around(T_world_body)
 
     def next_motion(self, T_world_body: np.ndarray) -> Decision:
         """The next motion from ``T_world_body`` (world from body)."""

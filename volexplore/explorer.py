@@ -155,7 +155,7 @@ class Explorer:
             callback(rec, None, depth)
         uninformative = 0
         if cfg.look_around:
-            agent.begin_look_around()
+            agent.begin_look_around(self.T_world_body)
         try:
             for step in range(1, self.max_steps + 1):
                 # Plan: the tree's first step (Algorithm 1, lines 1-21), a look-around turn,

@@ -207,6 +207,19 @@ def full_turn(primitives: Sequence[MotionPrimitive]) -> list[MotionPrimitive]:
     return [turn[0]] * int(math.ceil(2.0 * math.pi / (turn[0].omega[2] * turn[0].duration)))
 
 
+def turn_about_vertical(T_world_body: ArrayLike, yaw: MotionPrimitive) -> MotionPrimitive:
+    """The in-place turn ``yaw`` (a yaw about the body's z axis) made about the world's
+    vertical instead, from ``T_world_body`` (world from body): the constant body twist
+    ``omega = omega_z R^T e_z`` (eq. 2).  A rotation about world z leaves ``R^T e_z``
+    unchanged, so the twist stays constant along it and a tilted camera keeps its tilt;
+    ``yaw`` itself, from a tilted pose, would swing the camera's pitch between plus and
+    minus the tilt.  From a level pose it is ``yaw``."""
+    if yaw.length > 0.0 or yaw.omega[0] != 0.0 or yaw.omega[1] != 0.0:
+        raise InputError(f"turn_about_vertical needs an in-place yaw, got primitive {yaw.name!r}")
+    up_in_body = check_pose(T_world_body, "T_world_body")[2, :3]  # R^T e_z: world z in body axes
+    return MotionPrimitive((0.0, 0.0, 0.0), tuple(yaw.omega[2] * up_in_body), yaw.duration, f"{yaw.name}_about_vertical")
+
+
 def build_primitives(config: MotionConfig, planar: bool) -> tuple[MotionPrimitive, ...]:
     """The motion primitives U that ``config`` describes: differential drive for a planar
     run (Sec. VI), the SE(3) set otherwise."""
