@@ -145,6 +145,19 @@ def test_short_3d_exploration_of_a_furnished_room_off_the_voxel_planes(tmp_path)
     assert within == sorted(within) and within[-1] == data["completeness"]
 
 
+def test_the_furnished_room_with_the_library_defaults_moves_after_its_look_around(tmp_path):
+    """`volexplore explore furnished` (640 x 480 camera, no ceiling, library defaults): with
+    the look-around's tilted turns about the body's own z axis no translation was ever
+    admissible (0.0 m of path in 117 steps, seeds 0 and 2); about the world's vertical the
+    robot moves after its 32 look-around steps."""
+    summary = tmp_path / "run.json"
+    assert main(["explore", "furnished", "--steps", "45", "--summary", str(summary),
+                 "--record", str(tmp_path / "run.rrd"), "--quiet"]) == 0
+    data = json.loads(summary.read_text())
+    assert data["look_around_steps"] == 32 and data["path_length_m"] > 1.0
+    assert data["min_clearance_m"] >= 0.2
+
+
 @pytest.mark.slow
 def test_default_office_run_meets_the_quality_targets(tmp_path):
     """The README's main command: the default office run (about 10 minutes)."""
