@@ -59,7 +59,8 @@ MODE_DEFAULTS = {
     # The global layer's goal: the first cluster of the tour, or the nearest.  On Intel seeds
     # 0-9 the tour ended every seed at 96.3 % or more (the nearest: seed 2 at 91.9 %); on the
     # office it reached 95.4 % completeness against the nearest's 99.7 % (README, "Global
-    # exploration").
+    # exploration"); with the look-around about the vertical, office seeds 0-2 88.2, 86.0,
+    # 98.4 % against 88.2, 98.0, 97.6 % (README, "The start's look-around").
     "frontier.order": {"2d": "tour", "3d": "nearest"},
 }
 
