@@ -323,6 +323,31 @@ def test_clearance_rule_keeps_the_radius_from_a_wall_between_voxel_centres():
         assert need - 1e-6 <= clearance <= need + 0.002
 
 
+def test_a_voxel_seen_free_beside_the_surface_counts_as_possible_surface():
+    """Seen free voxels lie more than trunc_pos in front of every surface along their rays;
+    one next to a TSDF voxel within a voxel of the surface was carved at a silhouette edge
+    (a ray passing a table's edge took the far wall's depth; traced on a generated room,
+    README "Known open defects"), so the surface may lie anywhere in its cell: within the
+    robot's reach it blocks.  Made by hand on the wall map: the voxel at z = 1.7 is seen
+    free with its neighbour at z = 1.75 a TSDF voxel of mean 0.02."""
+    tsdf, _ = wall_map(2.0)
+    mean, precision, state = tsdf._buffers()
+    pred = MeasurementPredictor(tsdf, vx.RowSensor(10, 60.0), sigma0=1.0, bounds=BOUNDS)
+    here = np.array([[0.0, 0.0, 1.5]])
+    assert pred.known_free(here, 0.2)[0]  # the wall map as integrated
+    free, _ = tsdf._flat_indices(np.array([[0, 0, 34]]))  # z = 1.70
+    band, _ = tsdf._flat_indices(np.array([[0, 0, 35]]))  # z = 1.75
+    assert state[free[0]] == vx.VoxelState.TSDF  # within the band of the wall at z = 2
+    state[free] = vx.VoxelState.SEEN_FREE
+    mean[band], state[band] = 0.02, vx.VoxelState.TSDF
+    pred.refresh()
+    assert not pred.known_free(here, 0.2)[0]  # e = 0.2: inside the ball
+    assert pred.known_free(here, 0.1)[0]  # outside a smaller robot's reach (0.1 + 0.043)
+    mean[band] = 0.08  # the neighbour more than a voxel from the surface: the seen free voxel passes
+    pred.refresh()
+    assert pred.known_free(here, 0.2)[0]
+
+
 def test_a_ball_that_overlaps_unknown_space_is_never_admissible():
     """Positions whose centre voxel is seen free but whose ball reaches outside the
     camera's frustum (unseen space): not admissible; the same distance from the wall well

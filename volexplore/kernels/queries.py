@@ -21,7 +21,9 @@ def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo,
     ball (centre within ``radius`` of ``p``) is known, and the map leaves the robot its
     radius.  An unknown voxel inside the ball, or one with no block, fails: unknown
     space is never admissible.  A voxel seen free (beyond ``trunc_pos`` = radius + safety
-    margin in front of every surface seen through it) passes.  A TSDF voxel ``v`` at
+    margin in front of every surface seen through it) passes; with ``strict``, unless it lies
+    beside the surface (:func:`beside_surface`: a face neighbour within a voxel of it), where
+    only a ray that passed an edge can have carved it: then it fails within the reach.  A TSDF voxel ``v`` at
     distance ``e`` from ``p`` with mean ``mu_v``: in front of a surface (``mu_v > 0``) it
     says the surface is at least ``mu_v`` from it, so it passes if ``mu_v + e >= need``;
     behind one (``mu_v <= 0``) only its sign is trusted (a projective or widened negative
@@ -35,7 +37,8 @@ def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo,
     surface can lie between a voxel centre inside the ball and one outside it).  Voxels
     inside the robot's current ball (radius around ``body``) are exempt: it stands there.
 
-    ``need`` is the radius (plain rule); with ``strict`` (3D) it adds the sampling margin
+    ``need`` is the radius (plain rule); with ``strict`` (3D) seen-free voxels beside the
+    surface block within the reach (above), and ``need`` adds the sampling margin
     ``2 s^2 / radius`` with ``s`` half a voxel diagonal, the second-order excess of
     ``mu_v + e`` over the true distance for a voxel centre up to ``s`` off the segment
     towards a point-like obstacle."""
@@ -48,13 +51,13 @@ def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo,
     r = int(math.ceil(reach / vs))
     for q in prange(n):
         out[q] = _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r,
-                                reach, need, body)
+                                reach, need, body, strict)
     return out
 
 
 @njit(cache=True, error_model="numpy")
 def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, reach, need,
-                   body):
+                   body, strict):
     px, py, pz = points[q, 0], points[q, 1], points[q, 2]
     planar = layer_z == layer_z
     if planar:
@@ -95,7 +98,29 @@ def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, l
                     # only the sign is trusted: the voxel must lie outside the needed radius.
                     if (mu + e < need) if mu > 0.0 else (e < need):
                         return False
+                elif strict and beside_surface(key_origin, table, res, vs, mean, state, ix, iy, iz, planar):
+                    # Seen free, yet beside a voxel within a voxel of the surface: carved at a
+                    # silhouette edge (a ray passing the edge took the far depth), so the surface
+                    # may lie anywhere in its cell.  Only outside the reach does it pass.
+                    return False
     return True
+
+
+@njit(cache=True, error_model="numpy")
+def beside_surface(key_origin, table, res, vs, mean, state, ix, iy, iz, planar):
+    """Whether a face neighbour of voxel ``(ix, iy, iz)`` is a TSDF voxel whose mean is
+    within one voxel of the surface (``|mu| < vs``); in the 2D slice, the four neighbours of
+    its layer.  A voxel seen free lies more than ``trunc_pos`` in front of every surface
+    along the rays through it; next to such a neighbour it cannot, unless a ray passed an
+    edge (projective association, eq. 6)."""
+    for k in range(4 if planar else 6):
+        dx = 1 if k == 0 else (-1 if k == 1 else 0)
+        dy = 1 if k == 2 else (-1 if k == 3 else 0)
+        dz = 1 if k == 4 else (-1 if k == 5 else 0)
+        idx = lookup(key_origin, table, res, ix + dx, iy + dy, iz + dz)
+        if idx >= 0 and state[idx] == TSDF and abs(mean[idx]) < vs:
+            return True
+    return False
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
