@@ -113,11 +113,14 @@ class MeasurementPredictor:
         self.max_blocks = int(min(np.prod(self.block_n), len(self.rays) * samples))
         self.voxels_per_block = res ** 2 if tsdf.slice_height is not None else res ** 3
         self._view: MapView | None = None
+        # the strict collision rule's memo of the voxels beside the surface, for the snapshot
+        self._beside: np.ndarray | None = None
         self._work = (np.empty(0, np.int64), np.empty(0), np.empty(0))
 
     def refresh(self) -> None:
         """Take a new snapshot of the map (call after every integration)."""
         self._view = self.tsdf.view()
+        self._beside = None
 
     def predict(self, poses: np.ndarray, path: PathPrecision | None = None) -> PredictedViews:
         """Predicted measurements of views from ``poses`` (V, 4, 4) world-from-sensor:
@@ -193,8 +196,12 @@ class MeasurementPredictor:
         layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
         body = np.full(3, np.inf) if body is None else np.asarray(body, dtype=np.float64).reshape(3)
+        size = len(v.state) if self.strict_clearance else 0  # 2D's plain rule asks nothing
+        if self._beside is None or len(self._beside) != size:  # a new snapshot: nothing asked yet
+            self._beside = np.zeros(size, dtype=np.uint8)
         return ball_known_free(pts, float(radius), v.key_origin, v.table, v.block_resolution, v.voxel_size,
-                               v.mean, v.state, self.lo, self.hi, layer_z, body, self.strict_clearance)
+                               v.mean, v.state, self.lo, self.hi, layer_z, body, self.strict_clearance,
+                               self._beside)
 
 
 def planning_sensor(sensor: Sensor, scale: float) -> Sensor:

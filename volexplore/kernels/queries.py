@@ -14,7 +14,7 @@ from .voxels import SEEN_FREE, TSDF, UNKNOWN, block_shift, in_bounds, lookup, vo
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, body, strict):
+def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, body, strict, beside):
     """Collision check of robot positions against the map (Sec. VI).
 
     A position ``p`` inside the bounds is admissible when every voxel of the robot's
@@ -41,7 +41,12 @@ def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo,
     surface block within the reach (above), and ``need`` adds the sampling margin
     ``2 s^2 / radius`` with ``s`` half a voxel diagonal, the second-order excess of
     ``mu_v + e`` over the true distance for a voxel centre up to ``s`` off the segment
-    towards a point-like obstacle."""
+    towards a point-like obstacle.
+
+    ``beside``: with ``strict``, a per-voxel memo of :func:`beside_surface` for this map
+    view (uint8, as long as ``state``: 0 not yet asked, 1 no, 2 yes), zeroed by its owner
+    whenever the map changes; the overlapping balls of one plan ask it of the same voxels
+    many times.  Concurrent rows may write one entry at once, always with the same value."""
     n = points.shape[0]
     out = np.zeros(n, dtype=np.bool_)
     planar = layer_z == layer_z
@@ -51,13 +56,13 @@ def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo,
     r = int(math.ceil(reach / vs))
     for q in prange(n):
         out[q] = _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r,
-                                reach, need, body, strict)
+                                reach, need, body, strict, beside)
     return out
 
 
 @njit(cache=True, error_model="numpy")
 def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, reach, need,
-                   body, strict):
+                   body, strict, beside):
     px, py, pz = points[q, 0], points[q, 1], points[q, 2]
     planar = layer_z == layer_z
     if planar:
@@ -98,12 +103,22 @@ def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, l
                     # only the sign is trusted: the voxel must lie outside the needed radius.
                     if (mu + e < need) if mu > 0.0 else (e < need):
                         return False
-                elif strict and beside_surface(key_origin, table, res, vs, mean, state, ix, iy, iz, planar):
+                elif strict and _beside_memo(beside, idx, key_origin, table, res, vs, mean, state, ix, iy, iz, planar):
                     # Seen free, yet beside a voxel within a voxel of the surface: carved at a
                     # silhouette edge (a ray passing the edge took the far depth), so the surface
                     # may lie anywhere in its cell.  Only outside the reach does it pass.
                     return False
     return True
+
+
+@njit(cache=True, error_model="numpy")
+def _beside_memo(beside, idx, key_origin, table, res, vs, mean, state, ix, iy, iz, planar):
+    """:func:`beside_surface` of voxel ``idx`` through the view's memo ``beside``."""
+    known = beside[idx]
+    if known == 0:
+        known = 2 if beside_surface(key_origin, table, res, vs, mean, state, ix, iy, iz, planar) else 1
+        beside[idx] = known
+    return known == 2
 
 
 @njit(cache=True, error_model="numpy")
