@@ -285,3 +285,53 @@ def test_the_goal_order_defaults_to_the_tour_in_2d_and_the_nearest_cluster_in_3d
     assert given.for_mode(planar=True).frontier.order == "nearest"
     goals, _ = _wedge_layer()  # a 2D layer built from the library's config
     assert goals.order == "tour"
+
+
+def test_a_stall_holds_the_global_layer_until_its_visit_ends():
+    """``frontier.hold_visit`` (the 3D default): a stall hands the global layer the motion,
+    and its own drive makes the map grow again; the hand-over holds until the global layer
+    counts a try (its visit ended), then the tree chooses again.  Without the hold the tree
+    takes the motion back as soon as the map grows (the office, seed 0: nine hand-overs of
+    4-11 steps each in 240 steps).  The tree and the global layer are stand-ins here."""
+    import dataclasses
+
+    from volexplore.agent import Agent
+    from volexplore.planner import Plan
+    from volexplore.sensors import build_sensor
+
+    def plan_with(step, value):
+        return Plan(step, value, np.eye(4)[None], np.eye(4)[None], np.array([-1]), np.zeros(1), 3, 0, 0.0, 0.0, 1,
+                    np.array([-1]))
+
+    class GlobalLayer:  # counts a try at the given calls (the visit ends there)
+        def __init__(self, ends_at):
+            self.tries, self.calls, self.ends_at, self.goal = np.zeros(4, dtype=np.int64), 0, ends_at, None
+
+        def plan(self, T):
+            self.calls += 1
+            if self.calls in self.ends_at:
+                self.tries[0] += 1
+            return plan_with("global", 10.0)
+
+        def interrupt(self):
+            pass
+
+    def run(hold, growth):
+        config = Config().for_mode(planar=False)
+        config = dataclasses.replace(config, frontier=dataclasses.replace(config.frontier, hold_visit=hold))
+        agent = Agent(config, build_sensor(config.sensor, planar=False), (np.zeros(3), np.full(3, 10.0)),
+                      planar=False)
+        agent.planner.plan = lambda T: plan_with("tree", 1e4)  # well above INFOMIN: never "little"
+        agent.global_goals = GlobalLayer(ends_at={4})
+        chosen = []
+        agent.seen_cells = [100_000] * (config.frontier.stall_steps + 1)  # flat: stalled
+        for grows in growth:
+            if grows:  # the map grew by 1 % since stall_steps integrations ago: not stalled
+                agent.seen_cells.append(agent.seen_cells[-1 - config.frontier.stall_steps] + 1000)
+            chosen.append(agent.next_motion(np.eye(4)).primitive)
+        return chosen
+
+    growth = [False, True, True, True, True, True]
+    assert run(True, growth) == ["global", "global", "global", "global", "tree", "tree"]  # a try at call 4
+    assert run(False, growth) == ["global", "tree", "tree", "tree", "tree", "tree"]
+    assert run(None, growth) == run(True, growth)  # the 3D default

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Config
+from .config import Config, mode_default
 from .frontier import GoalView, build_global_goals
 from .planner import Plan
 from .planners import build_planner
@@ -62,6 +62,8 @@ class Agent:
         self.seen_cells: list[int] = []  #: the map's seen cells after each integration
         self._looking: list[MotionPrimitive] = []
         self._unreachable_for = 0  # steps in a row with clusters left, none reachable, the map not growing
+        # the global layer's tries when a stall handed it the motion (frontier.hold_visit), else None
+        self._held_at: int | None = None
 
     def start(self, T_world_body: np.ndarray) -> None:
         """The robot stands at ``T_world_body`` (world from body): its ball is free space."""
@@ -128,14 +130,20 @@ class Agent:
         if self.global_goals is None:
             return Decision(plan.first_step, plan)
         little = plan.best_value <= self.planner.info_min  # INFOMIN (Algorithm 1, line 15)
-        stalled = self.stalled()
+        stalled = self.stalled() or self._holding()
         if not (little or stalled):
             self.global_goals.interrupt()  # the tree found enough: it chooses the motion
             self._unreachable_for = 0
             return Decision(plan.first_step, plan)
         # The global layer: nothing worth INFOMIN within the tree's reach (or what it
         # promises does not come): head for the nearest frontier cluster's viewpoints.
+        tries = int(self.global_goals.tries.sum())
+        if stalled and self._held_at is None and mode_default(self.config.frontier.hold_visit,
+                                                             "frontier.hold_visit", self.planar):
+            self._held_at = tries
         goal = self.global_goals.plan(T_world_body)
+        if goal.first_step is None or int(self.global_goals.tries.sum()) != tries:
+            self._held_at = None  # the visit ended (or none began): the tree may choose again
         if goal.first_step is not None:
             self._unreachable_for = 0
             return Decision(goal.first_step, plan, towards_frontier=True, goal=self.global_goals.goal)
@@ -160,6 +168,13 @@ class Agent:
                 if self.predictor.known_free(along, self.config.robot.radius, body=body).all():
                     return True
         return False
+
+    def _holding(self) -> bool:
+        """A stall handed the global layer the motion and its visit has not ended yet (no try
+        counted since, ``frontier.hold_visit``): the map that its drive grows does not hand the
+        motion back to the tree, which would re-view what it stalled on (the office, seed 0:
+        the tree took the motion back after 4-11 steps each time, nine times in 240 steps)."""
+        return self._held_at is not None and int(self.global_goals.tries.sum()) == self._held_at
 
     def stalled(self) -> bool:
         """The map's seen cells grew by less than ``frontier.stall_gain`` (a fraction) over

@@ -62,6 +62,10 @@ MODE_DEFAULTS = {
     # exploration"); with the look-around about the vertical, office seeds 0-2 88.2, 86.0,
     # 98.4 % against 88.2, 98.0, 97.6 % (README, "The start's look-around").
     "frontier.order": {"2d": "tour", "3d": "nearest"},
+    # A stall's hand-over held until the global layer's visit ends: office seeds 0-2 98.2-99.4 %
+    # completeness (87.8, 97.4, 98.4 % without), ten generated rooms 97.8 against 98.1 % (README,
+    # "Global exploration").  Not measured over the 2D maps' seeds: 2D keeps the runs of before.
+    "frontier.hold_visit": {"2d": False, "3d": True},
 }
 
 
@@ -220,6 +224,10 @@ class FrontierConfig:
     #: cluster's viewpoints (after FUEL), or "nearest" by path length; default: "tour" (2D),
     #: "nearest" (3D), see MODE_DEFAULTS
     order: str | None = None
+    #: a stall hands the global layer the motion until its visit ends (a try counted at a
+    #: cluster: looked around at a viewpoint, or the drive to it stalled), instead of until the
+    #: map grows again, which the global layer's own drive makes it do; default: see MODE_DEFAULTS
+    hold_visit: bool | None = None
 
     def __post_init__(self) -> None:
         if self.stall_steps < 1:
