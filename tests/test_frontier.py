@@ -292,8 +292,11 @@ def test_a_stall_holds_the_global_layer_until_its_visit_ends():
     and its own drive makes the map grow again; the hand-over holds until the global layer
     counts a try (its visit ended), then the tree chooses again.  Without the hold the tree
     takes the motion back as soon as the map grows (the office, seed 0: nine hand-overs of
-    4-11 steps each in 240 steps).  The tree and the global layer are stand-ins here."""
+    1-29 steps each between steps 107 and 406).  While the global layer holds the motion the
+    tree is not asked (its plan would be discarded).  The tree and the global layer are
+    stand-ins here."""
     import dataclasses
+    import math
 
     from volexplore.agent import Agent
     from volexplore.planner import Plan
@@ -321,17 +324,22 @@ def test_a_stall_holds_the_global_layer_until_its_visit_ends():
         config = dataclasses.replace(config, frontier=dataclasses.replace(config.frontier, hold_visit=hold))
         agent = Agent(config, build_sensor(config.sensor, planar=False), (np.zeros(3), np.full(3, 10.0)),
                       planar=False)
-        agent.planner.plan = lambda T: plan_with("tree", 1e4)  # well above INFOMIN: never "little"
+        asked = []  # the steps at which the tree was asked for a plan
+        agent.planner.plan = lambda T: asked.append(len(chosen)) or plan_with("tree", 1e4)  # never "little"
         agent.global_goals = GlobalLayer(ends_at={4})
         chosen = []
         agent.seen_cells = [100_000] * (config.frontier.stall_steps + 1)  # flat: stalled
         for grows in growth:
             if grows:  # the map grew by 1 % since stall_steps integrations ago: not stalled
                 agent.seen_cells.append(agent.seen_cells[-1 - config.frontier.stall_steps] + 1000)
-            chosen.append(agent.next_motion(np.eye(4)).primitive)
-        return chosen
+            decision = agent.next_motion(np.eye(4))
+            chosen.append(decision.primitive)
+            if decision.primitive == "global" and asked[-1:] != [len(chosen) - 1]:
+                assert math.isnan(decision.plan.best_value)  # held: the global layer's plan, no information value
+        return chosen, asked
 
     growth = [False, True, True, True, True, True]
-    assert run(True, growth) == ["global", "global", "global", "global", "tree", "tree"]  # a try at call 4
-    assert run(False, growth) == ["global", "tree", "tree", "tree", "tree", "tree"]
+    # a try at the global layer's fourth call; while it holds the motion the tree is not asked
+    assert run(True, growth) == (["global", "global", "global", "global", "tree", "tree"], [0, 4, 5])
+    assert run(False, growth) == (["global", "tree", "tree", "tree", "tree", "tree"], [0, 1, 2, 3, 4, 5])
     assert run(None, growth) == run(True, growth)  # the 3D default

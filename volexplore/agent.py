@@ -8,6 +8,8 @@ it never holds or imports the world (the simulated scene) or the evaluation
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,6 +124,15 @@ class Agent:
             # Look around before the first motion (no plan: the step is a fixed turn).
             return Decision(self._looking.pop(0), None)
         self._looking = []
+        held = None
+        if self._holding():
+            # The global layer holds the motion (a stall handed it over and its visit has not
+            # ended): the tree is not asked.  The step's plan is the global layer's, with no
+            # information value (it is not the tree's).
+            held = self._global_step(T_world_body, stalled=True)
+            if held.first_step is not None:
+                return Decision(held.first_step, dataclasses.replace(held, best_value=math.nan),
+                                towards_frontier=True, goal=self.global_goals.goal)
         # The local layer: the paper's tree (Algorithm 1, lines 1-21).
         plan = self.planner.plan(T_world_body)
         if plan.first_step is None:
@@ -130,20 +141,14 @@ class Agent:
         if self.global_goals is None:
             return Decision(plan.first_step, plan)
         little = plan.best_value <= self.planner.info_min  # INFOMIN (Algorithm 1, line 15)
-        stalled = self.stalled() or self._holding()
+        stalled = held is not None or self.stalled()
         if not (little or stalled):
             self.global_goals.interrupt()  # the tree found enough: it chooses the motion
             self._unreachable_for = 0
             return Decision(plan.first_step, plan)
         # The global layer: nothing worth INFOMIN within the tree's reach (or what it
         # promises does not come): head for the nearest frontier cluster's viewpoints.
-        tries = int(self.global_goals.tries.sum())
-        if stalled and self._held_at is None and mode_default(self.config.frontier.hold_visit,
-                                                             "frontier.hold_visit", self.planar):
-            self._held_at = tries
-        goal = self.global_goals.plan(T_world_body)
-        if goal.first_step is None or int(self.global_goals.tries.sum()) != tries:
-            self._held_at = None  # the visit ended (or none began): the tree may choose again
+        goal = held if held is not None else self._global_step(T_world_body, stalled)
         if goal.first_step is not None:
             self._unreachable_for = 0
             return Decision(goal.first_step, plan, towards_frontier=True, goal=self.global_goals.goal)
@@ -156,6 +161,18 @@ class Agent:
             return Decision(None, plan, stop_reason=f"no reachable frontier cluster left, and the map did not "
                                                     f"grow in {limit} steps")
         return Decision(plan.first_step, plan)
+
+    def _global_step(self, T_world_body: np.ndarray, stalled: bool) -> Plan:
+        """The global layer's plan from ``T_world_body``; a hand-over by a stall starts a hold
+        (``frontier.hold_visit``), which ends with the visit (a try counted) or with no step."""
+        tries = int(self.global_goals.tries.sum())
+        if stalled and self._held_at is None and mode_default(self.config.frontier.hold_visit,
+                                                             "frontier.hold_visit", self.planar):
+            self._held_at = tries
+        goal = self.global_goals.plan(T_world_body)
+        if goal.first_step is None or int(self.global_goals.tries.sum()) != tries:
+            self._held_at = None  # the visit ended (or none began): the tree may choose again
+        return goal
 
     def can_move(self, T_world_body: np.ndarray) -> bool:
         """Whether some primitive that moves the robot is admissible from ``T_world_body``."""
