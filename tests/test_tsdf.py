@@ -393,3 +393,21 @@ def test_view_and_mesh_follow_every_change_of_the_map():
     view = tsdf.view()
     tsdf.mark_free(np.array([[0.0, 0.0, -1.0]]), 0.3)
     assert tsdf.view() is not view
+
+
+def test_the_map_statistics_kernel_matches_a_numpy_reference():
+    """``kernels.queries.seen_and_precisions`` (the voxel counts and TSDF precisions behind
+    ``GaussianTSDF.statistics``, eq. 20) against plain numpy over random states, in the
+    order of the given slots (a block left out is not counted)."""
+    from volexplore.kernels.queries import seen_and_precisions
+
+    rng = np.random.default_rng(3)
+    r3, capacity = 8 ** 3, 12
+    state = rng.integers(0, 3, size=capacity * r3).astype(np.uint8)
+    precision = rng.uniform(1.0, 1e4, size=capacity * r3).astype(np.float32)
+    slots = np.array([7, 2, 9, 0, 11], dtype=np.int64)  # not in buffer order; slots 1, 3-6, 8, 10 unused
+    seen, prec = seen_and_precisions(slots, r3, state, precision)
+    flat = (slots[:, None] * r3 + np.arange(r3)[None, :]).reshape(-1)
+    assert seen == np.count_nonzero(state[flat] != VoxelState.UNKNOWN)
+    assert np.array_equal(prec, precision[flat][state[flat] == VoxelState.TSDF])
+    assert prec.dtype == np.float32

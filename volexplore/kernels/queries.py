@@ -1,6 +1,7 @@
 """Map queries: the collision check of robot positions (Sec. VI), the near-surface test
-of the coverage, the frontier voxels (Sec. V), and the unknown voxels a view would see (the
-volumetric gain of the next-best-view baseline)."""
+of the coverage, the frontier voxels (Sec. V), the unknown voxels a view would see (the
+volumetric gain of the next-best-view baseline), and the voxel counts of the map's
+statistics (Fig. 5)."""
 
 from __future__ import annotations
 
@@ -286,3 +287,29 @@ def _visible_unknown_one(v, kind, params, poses, min_range, max_range, key_origi
                 if not hidden:
                     count += 1
     return count * float(stride) ** (2 if planar else 3)
+
+
+@njit(cache=True, error_model="numpy")
+def seen_and_precisions(slots, r3, state, precision):
+    """Over the blocks in buffer ``slots`` (``r3`` voxels each): the number of voxels seen at
+    all (seen free or TSDF), and the precisions of the TSDF voxels, block by block in slot
+    order and voxel by voxel in buffer order (the map's statistics, eq. 20 and Fig. 5)."""
+    seen = 0
+    n_tsdf = 0
+    for b in range(slots.shape[0]):
+        base = slots[b] * r3
+        for k in range(r3):
+            st = state[base + k]
+            if st != UNKNOWN:
+                seen += 1
+                if st == TSDF:
+                    n_tsdf += 1
+    out = np.empty(n_tsdf, dtype=precision.dtype)
+    n = 0
+    for b in range(slots.shape[0]):
+        base = slots[b] * r3
+        for k in range(r3):
+            if state[base + k] == TSDF:
+                out[n] = precision[base + k]
+                n += 1
+    return seen, out
