@@ -142,33 +142,44 @@ def beside_surface(key_origin, table, res, vs, mean, state, ix, iy, iz, planar):
 @njit(cache=True, parallel=True, error_model="numpy")
 def near_tsdf(points, tolerance, key_origin, table, res, vs, state):
     """Whether a TSDF voxel centre lies within ``tolerance`` of each point (N, 3)
-    (evaluation: the 3D coverage of :mod:`volexplore.coverage`)."""
+    (evaluation: the 3D coverage of :mod:`volexplore.coverage`).  The candidate voxels are
+    visited nearest first, so that a covered point stops after a few look-ups."""
     n = points.shape[0]
     out = np.zeros(n, dtype=np.bool_)
     r = int(math.ceil(tolerance / vs + 0.5))
+    side = 2 * r + 1
+    offsets = np.empty((side ** 3, 3), dtype=np.int64)
+    d2 = np.empty(side ** 3, dtype=np.int64)
+    k = 0
+    for dz in range(-r, r + 1):
+        for dy in range(-r, r + 1):
+            for dx in range(-r, r + 1):
+                offsets[k, 0], offsets[k, 1], offsets[k, 2] = dx, dy, dz
+                d2[k] = dx * dx + dy * dy + dz * dz
+                k += 1
+    offsets = offsets[np.argsort(d2, kind="mergesort")]
     for q in prange(n):
-        out[q] = _near_tsdf_one(q, points, tolerance, key_origin, table, res, vs, state, r)
+        out[q] = _near_tsdf_one(q, points, tolerance, key_origin, table, res, vs, state, offsets)
     return out
 
 
 @njit(cache=True, error_model="numpy")
-def _near_tsdf_one(q, points, tolerance, key_origin, table, res, vs, state, r):
+def _near_tsdf_one(q, points, tolerance, key_origin, table, res, vs, state, offsets):
     px, py, pz = points[q, 0], points[q, 1], points[q, 2]
     cx = int(round(px / vs))
     cy = int(round(py / vs))
     cz = int(round(pz / vs))
     t2 = tolerance * tolerance
-    for dz in range(-r, r + 1):
-        for dy in range(-r, r + 1):
-            for dx in range(-r, r + 1):
-                ex = (cx + dx) * vs - px
-                ey = (cy + dy) * vs - py
-                ez = (cz + dz) * vs - pz
-                if ex * ex + ey * ey + ez * ez > t2:
-                    continue
-                idx = lookup(key_origin, table, res, cx + dx, cy + dy, cz + dz)
-                if idx >= 0 and state[idx] == TSDF:
-                    return True
+    for k in range(offsets.shape[0]):
+        ix, iy, iz = cx + offsets[k, 0], cy + offsets[k, 1], cz + offsets[k, 2]
+        ex = ix * vs - px
+        ey = iy * vs - py
+        ez = iz * vs - pz
+        if ex * ex + ey * ey + ez * ez > t2:
+            continue
+        idx = lookup(key_origin, table, res, ix, iy, iz)
+        if idx >= 0 and state[idx] == TSDF:
+            return True
     return False
 
 
