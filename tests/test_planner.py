@@ -51,6 +51,32 @@ def test_predicted_depth_is_the_mapped_surface_eq12_13():
     np.testing.assert_allclose(back.depth, 0.3, atol=0.05)
 
 
+def test_predictions_packed_into_one_buffer_equal_those_of_their_own():
+    """``MeasurementPredictor.predict(..., into=buffer)`` (the tree packs every level into one
+    reused buffer): the same measurements as a prediction with arrays of its own, batch after
+    batch, while the buffer grows past its first capacity and after it is cleared."""
+    from volexplore.predictor import MeasurementBuffer
+
+    tsdf, cam = wall_map(2.0)
+    pred = MeasurementPredictor(tsdf, cam.scaled(0.5), sigma0=1.0, bounds=BOUNDS)
+    shifts = [np.eye(4) for _ in range(3)]
+    for k, T in enumerate(shifts):
+        T[0, 3] = 0.1 * k
+    buffer = MeasurementBuffer()
+    for _ in range(2):  # the second round after clear(): the grown arrays are reused
+        buffer.clear()
+        packed = [pred.predict(T[None], into=buffer) for T in shifts]
+        own = [pred.predict(T[None]) for T in shifts]
+        assert buffer.size == sum(v.num_measurements for v in own) > 0
+        start = 0
+        for a, b in zip(packed, own):
+            for name in ("keys", "prior_var", "meas_precision"):
+                assert np.array_equal(getattr(a, name), getattr(b, name))
+                assert np.array_equal(getattr(buffer, name)[start:start + b.num_measurements], getattr(b, name))
+            np.testing.assert_array_equal(a.offsets, b.offsets)
+            start += b.num_measurements
+
+
 def test_predicted_variance_update_eq14_for_mapped_voxels():
     tsdf, cam = wall_map(2.0, views=1)
     pred = MeasurementPredictor(tsdf, cam, sigma0=1.0, bounds=BOUNDS)

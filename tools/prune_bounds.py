@@ -74,8 +74,8 @@ def measure(name: str, warmup: int, steps: int) -> dict:
         predictor = explorer.agent.predictor
         predict = predictor.predict
 
-        def predict_and_keep(poses, path=None):
-            views = predict(poses, path)
+        def predict_and_keep(poses, path=None, into=None):
+            views = predict(poses, path, into)
             gains.append(views.gain)
             counts = np.diff(views.offsets)
             if len(counts):

@@ -71,8 +71,8 @@ def measure(name: str, warmup: int, steps: int) -> dict:
         res = agent.tsdf.block_resolution
         predict, plan = agent.predictor.predict, agent.planner.plan
 
-        def predict_and_keep(poses, path=None):
-            out = predict(poses, path)
+        def predict_and_keep(poses, path=None, into=None):
+            out = predict(poses, path, into)
             for v in range(len(out.offsets) - 1):
                 voxels = unpack_voxel_keys(out.keys[out.offsets[v]:out.offsets[v + 1]])
                 views.append(np.unique(pack_voxel_keys(np.floor_divide(voxels, res))))

@@ -28,7 +28,7 @@ import numpy as np
 from .config import PlannerConfig, mode_default
 from .errors import ConfigError
 from .kernels.prediction import sort_by_key, tree_values
-from .predictor import MeasurementPredictor, PathPrecision
+from .predictor import MeasurementBuffer, MeasurementPredictor, PathPrecision
 from .robot import MotionPrimitive
 from .se3 import propagate_batch, so3_log
 
@@ -213,6 +213,7 @@ class TreePlanner:
         self.predictor = predictor
         self.T_body_sensor = np.asarray(T_body_sensor, dtype=np.float64)
         self.planar = planar
+        self._measured = MeasurementBuffer()  # a plan's predicted measurements (reused)
 
     # -------------------------------------------------------------- planning
     def plan(self, T_world_body: np.ndarray) -> Plan:
@@ -227,7 +228,9 @@ class TreePlanner:
         seen = set(self.tree.pose_keys(poses[0][None]))
         open_nodes = np.array([0], dtype=np.int64)  # the last level: the nodes to expand next
         offsets = [np.zeros(2, dtype=np.int64)]  # the root has no view
-        keys, prior, meas, gain = [], [], [], [np.zeros(1)]
+        keys, meas, gain = [], [], [np.zeros(1)]  # per level (the path recursion sorts them)
+        measured = self._measured
+        measured.clear()  # every level's measurements, packed one after another
         sorted_parts = []  # per level: its measurements sorted by key (path recursion)
         n_meas = 0
         stages = dict.fromkeys(("expand", "depths", "band", "values"), 0.0)
@@ -253,19 +256,18 @@ class TreePlanner:
                     path = self._path_precision(par, parent, offsets, keys, meas, sorted_parts) \
                         if c.path_recursion and built > 1 else None
                     stages["depths"] += time.perf_counter() - t0  # (the recursion's part of eq. 13)
-                    views = self.predictor.predict(child @ self.T_body_sensor, path)
+                    views = self.predictor.predict(child @ self.T_body_sensor, path, into=measured)
                     predicted += len(child)
                     stages["depths"] += views.depth_time_s
                     stages["band"] += views.band_time_s
                     offsets.append(views.offsets[1:] + n_meas)
                     n_meas += views.num_measurements
                     keys.append(views.keys)
-                    prior.append(views.prior_var)
                     meas.append(views.meas_precision)
                     gain.append(views.gain)
                     sorted_parts.append(None)  # sorted by key when a later level needs it
             t0 = time.perf_counter()
-            values, best, visited = self._evaluate(parent, level, offsets, keys, prior, meas, gain, built)
+            values, best, visited = self._evaluate(parent, level, offsets, measured, gain, built)
             stages["values"] += time.perf_counter() - t0
             best_value = float(values[best]) if best > 0 else 0.0
             if best_value > self.info_min or horizon >= c.max_horizon or not len(open_nodes) \
@@ -296,7 +298,7 @@ class TreePlanner:
         return PathPrecision(np.concatenate([p[0] for p in sorted_parts]),
                              np.concatenate([p[1] for p in sorted_parts]), np.concatenate(offsets), earlier)
 
-    def _evaluate(self, parent, level, offsets, keys, prior, meas, gain, max_level):
+    def _evaluate(self, parent, level, offsets, measured, gain, max_level):
         n = len(parent)
         parent_a = np.asarray(parent, dtype=np.int64)
         first_child = np.full(n, -1, dtype=np.int64)
@@ -306,8 +308,8 @@ class TreePlanner:
             next_sibling[node] = first_child[p]
             first_child[p] = node
         off = np.concatenate(offsets)
-        cat = (lambda parts, dt: np.concatenate(parts) if parts else np.zeros(0, dtype=dt))
+        n = measured.size
         return tree_values(parent_a, first_child, next_sibling, np.asarray(level, dtype=np.int64), off,
-                           cat(keys, np.int64), cat(prior, np.float64), cat(meas, np.float64),
+                           measured.keys[:n], measured.prior_var[:n], measured.meas_precision[:n],
                            np.concatenate(gain), max_level, self.config.branch_and_bound,
                            self.predictor.tsdf.block_resolution)

@@ -50,6 +50,33 @@ class PredictedViews:
         return int(self.offsets[-1])
 
 
+class MeasurementBuffer:
+    """Growable arrays into which predictions are packed one batch after another (a tree's
+    levels), so that the tree's values read every measurement of a plan without copying
+    them together; reused across plans (its pages are touched once)."""
+
+    def __init__(self) -> None:
+        self.keys = np.empty(0, dtype=np.int64)
+        self.prior_var = np.empty(0, dtype=np.float64)
+        self.meas_precision = np.empty(0, dtype=np.float64)
+        self.size = 0  #: entries in use
+
+    def clear(self) -> None:
+        self.size = 0
+
+    def reserve(self, extra: int) -> None:
+        """Room for ``extra`` more entries (a larger copy of what is in use, if needed)."""
+        need = self.size + int(extra)
+        if need <= len(self.keys):
+            return
+        cap = max(need, 2 * len(self.keys))
+        for name in ("keys", "prior_var", "meas_precision"):
+            old = getattr(self, name)
+            new = np.empty(cap, dtype=old.dtype)
+            new[:self.size] = old[:self.size]
+            setattr(self, name, new)
+
+
 @dataclass
 class PathPrecision:
     """What the earlier views of each view's path add to the map's precision, for the
@@ -122,13 +149,16 @@ class MeasurementPredictor:
         self._view = self.tsdf.view()
         self._beside = None
 
-    def predict(self, poses: np.ndarray, path: PathPrecision | None = None) -> PredictedViews:
+    def predict(self, poses: np.ndarray, path: PathPrecision | None = None,
+                into: MeasurementBuffer | None = None) -> PredictedViews:
         """Predicted measurements of views from ``poses`` (V, 4, 4) world-from-sensor:
         the depths of every view (eq. 12-13), then the band measurements (eq. 14) chunk
         by chunk through a reused workspace, packed into the result as they come.
 
         ``path``: the earlier views of each view's path, whose predicted precisions the
-        depths of eq. (13) weigh in (the recursion after eq. 21); None: the map's alone."""
+        depths of eq. (13) weigh in (the recursion after eq. 21); None: the map's alone.
+        ``into``: the buffer the measurements are appended to (the result's arrays are views
+        of it, valid until the buffer is cleared); None: arrays of the result's own."""
         if self._view is None:
             self.refresh()
         poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 4, 4)
@@ -149,7 +179,9 @@ class MeasurementPredictor:
         # that bound (its pages are only touched where measurements land).
         bound = np.zeros(len(poses) + 1, dtype=np.int64)
         np.cumsum(num_blocks * self.voxels_per_block, out=bound[1:])
-        keys, prior, meas = (np.empty(int(bound[-1]), dtype=d) for d in (np.int64, np.float64, np.float64))
+        into = MeasurementBuffer() if into is None else into
+        into.reserve(int(bound[-1]))
+        base = into.size
         offsets = np.zeros(len(poses) + 1, dtype=np.int64)
         gain = np.zeros(len(poses))
         img_h, img_w = (int(self.params[5]), int(self.params[4])) if self.kind == PINHOLE else (1, len(self.rays))
@@ -165,10 +197,12 @@ class MeasurementPredictor:
                 float(self.sensor.noise_coeff), t.depth_jump, self.sigma0 ** 2, layer_z, *self._work)
             np.cumsum(counts, out=offsets[a + 1:b + 1])
             offsets[a + 1:b + 1] += offsets[a]
-            P.pack(local, counts, *self._work, offsets[a:b], keys, prior, meas)
+            P.pack(local, counts, *self._work, offsets[a:b] + base, into.keys, into.prior_var, into.meas_precision)
         total = int(offsets[-1])
-        return PredictedViews(depth, kind, offsets, keys[:total], prior[:total], meas[:total], gain,
-                              t1 - t0, time.perf_counter() - t1)
+        into.size = base + total
+        part = slice(base, base + total)
+        return PredictedViews(depth, kind, offsets, into.keys[part], into.prior_var[part], into.meas_precision[part],
+                              gain, t1 - t0, time.perf_counter() - t1)
 
     def visible_unknown(self, poses: np.ndarray, stride: int = 1) -> np.ndarray:
         """The number of unknown voxels each view from ``poses`` (V, 4, 4) world-from-sensor
