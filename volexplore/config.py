@@ -63,8 +63,9 @@ MODE_DEFAULTS = {
     # 98.4 % against 88.2, 98.0, 97.6 % (README, "The start's look-around").
     "frontier.order": {"2d": "tour", "3d": "nearest"},
     # A stall's hand-over held until the global layer's visit ends: office seeds 0-2 98.2-99.4 %
-    # completeness (87.8, 97.4, 98.4 % without), ten generated rooms 97.8 against 98.1 % (README,
-    # "Global exploration").  Not measured over the 2D maps' seeds: 2D keeps the runs of before.
+    # completeness (87.8, 97.4, 98.4 % without), ten generated rooms 97.8 against 98.1 %; on the
+    # Intel map (seeds 0-3) 96.0, 96.7, 92.6, 97.0 % against 97.6, 96.3, 97.6, 97.0 % (README,
+    # "Global exploration"), so 2D keeps the hand-over of before.
     "frontier.hold_visit": {"2d": False, "3d": True},
 }
 
