@@ -411,3 +411,25 @@ def test_the_map_statistics_kernel_matches_a_numpy_reference():
     assert seen == np.count_nonzero(state[flat] != VoxelState.UNKNOWN)
     assert np.array_equal(prec, precision[flat][state[flat] == VoxelState.TSDF])
     assert prec.dtype == np.float32
+
+
+def test_the_voxel_selection_kernel_matches_a_numpy_reference():
+    """``kernels.queries.select_voxels`` (behind ``GaussianTSDF.voxels``): the voxel indices and
+    flat buffer indices of the voxels in a state (or seen at all), block by block in the given
+    order, against the plain numpy selection over random states."""
+    from volexplore.kernels.queries import select_voxels
+
+    rng = np.random.default_rng(5)
+    res, capacity = 8, 10
+    r3 = res ** 3
+    state = rng.integers(0, 3, size=capacity * r3).astype(np.uint8)
+    slots = np.array([4, 0, 8, 2], dtype=np.int64)
+    keys = np.array([[3, -2, 0], [0, 0, 0], [-5, 7, 1], [1, 1, -1]], dtype=np.int64)
+    flat_all = (slots[:, None] * r3 + np.arange(r3)[None, :]).reshape(-1)
+    local = np.stack(np.unravel_index(np.arange(r3), (res, res, res))[::-1], axis=1)  # (x, y, z)
+    idx_all = (keys[:, None, :] * res + local[None]).reshape(-1, 3)
+    for which in (-1, int(VoxelState.SEEN_FREE), int(VoxelState.TSDF)):
+        st = state[flat_all]
+        keep = st != VoxelState.UNKNOWN if which < 0 else st == which
+        idx, flat = select_voxels(keys, slots, res, state, which)
+        assert np.array_equal(idx, idx_all[keep]) and np.array_equal(flat, flat_all[keep])

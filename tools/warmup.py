@@ -39,7 +39,7 @@ def compile_half(half: str) -> None:
     """Call the kernels of one half (see :data:`HALVES`) through a run's own objects."""
     from volexplore.frontier import wavefront
     from volexplore.kernels.queries import near_tsdf
-    from volexplore.tsdf import build_tsdf
+    from volexplore.tsdf import VoxelState, build_tsdf
     explorers = list(agents())
     for explorer in explorers:
         agent, T = explorer.agent, explorer.T_world_body
@@ -54,6 +54,7 @@ def compile_half(half: str) -> None:
             agent.predictor.refresh()
             agent.predictor.known_free(T[:3, 3][None], agent.config.robot.radius, body=T[:3, 3])
             agent.tsdf.frontiers(agent.predictor.lo, agent.predictor.hi)
+            agent.tsdf.voxels(VoxelState.TSDF)  # the map's voxels (mesh extraction, the recording)
             agent.predictor.visible_unknown((T @ agent.T_body_sensor)[None])
             wavefront(np.ones((2, 2, 1), dtype=bool), np.eye(2, dtype=bool)[:, :, None])
             if not explorer.planar:  # the 3D evaluation's surface look-up

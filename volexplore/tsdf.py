@@ -34,7 +34,7 @@ import open3d as o3d
 
 from .kernels import integration as K
 from .kernels import voxels
-from .kernels.queries import frontier_keys, seen_and_precisions
+from .kernels.queries import frontier_keys, seen_and_precisions, select_voxels
 from .config import Config
 from .errors import ConfigError, InputError, MapFileError, check_number
 from .se3 import check_pose
@@ -474,16 +474,10 @@ class GaussianTSDF:
         ``(centres (N, 3), mean (N,), variance (N,), state (N,))``; mean and
         variance are NaN outside ``TSDF`` voxels."""
         keys, buf = self._active()
-        res = self.block_resolution
-        r3 = res ** 3
         mean_buf, prec_buf, state_buf = self._buffers()
-        flat = (buf[:, None] * r3 + np.arange(r3)[None, :]).reshape(-1)
+        idx, flat = select_voxels(keys.astype(np.int64), buf, self.block_resolution, state_buf,
+                                  -1 if state is None else int(state))
         st = state_buf[flat]
-        select = st != VoxelState.UNKNOWN if state is None else st == state
-        local = np.stack(np.unravel_index(np.arange(r3), (res, res, res))[::-1], axis=1)  # (x, y, z)
-        idx = (keys[:, None, :].astype(np.int64) * res + local[None, :, :]).reshape(-1, 3)[select]
-        flat = flat[select]
-        st = st[select]
         mean = np.where(st == VoxelState.TSDF, mean_buf[flat], np.nan)
         with np.errstate(divide="ignore"):
             variance = np.where(st == VoxelState.TSDF, 1.0 / prec_buf[flat].astype(np.float64), np.nan)
@@ -511,7 +505,7 @@ class GaussianTSDF:
         """Centres (N, 3) of frontier voxels inside ``lo..hi``: unseen voxels face-adjacent to
         seen-free ones (Sec. V).  In the 2D slice mode only in-layer neighbours count."""
         v = self.view()
-        keys = np.unique(frontier_keys(v.key_origin, v.table, v.block_resolution, self.voxel_size, v.state,
+        keys = np.unique(frontier_keys(v.key_origin, v.table, v.block_free, v.block_resolution, self.voxel_size, v.state,
                                        np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64),
                                        self.slice_height is not None))
         return voxels.unpack_voxel_keys(keys) * self.voxel_size

@@ -184,13 +184,17 @@ def _near_tsdf_one(q, points, tolerance, key_origin, table, res, vs, state, offs
 
 
 @njit(cache=True, error_model="numpy")
-def frontier_keys(key_origin, table, res, vs, state, lo, hi, planar):
+def frontier_keys(key_origin, table, block_free, res, vs, state, lo, hi, planar):
     """Packed keys (:func:`voxel_key`, with repeats) of the unseen voxels inside the
     bounds that are face-adjacent to a seen-free voxel: the frontiers of Sec. V.  With
-    ``planar`` (the 2D slice) only in-layer neighbours count."""
+    ``planar`` (the 2D slice) only in-layer neighbours count.  Blocks whose voxels and
+    face neighbours all lie outside the bounds are skipped, in a block all seen free
+    (``block_free``) only the voxels on its faces can have an unseen neighbour, and a
+    neighbour inside the same block is read without a look-up."""
     out = np.empty(1024, dtype=np.int64)
     n = 0
     m = res - 1
+    r2 = res * res
     steps = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
     n_steps = 4 if planar else 6
     nx, ny, nz = table.shape
@@ -200,18 +204,31 @@ def frontier_keys(key_origin, table, res, vs, state, lo, hi, planar):
                 slot = table[tx, ty, tz]
                 if slot < 0:
                     continue
-                base = slot * res * res * res
-                for l in range(res * res * res):
+                bx = (tx + key_origin[0]) * res
+                by = (ty + key_origin[1]) * res
+                bz = (tz + key_origin[2]) * res
+                # The block and its face neighbours (one voxel around it) against the bounds.
+                if not ((bx - 1) * vs <= hi[0] and (bx + res) * vs >= lo[0] and (by - 1) * vs <= hi[1]
+                        and (by + res) * vs >= lo[1] and (bz - 1) * vs <= hi[2] and (bz + res) * vs >= lo[2]):
+                    continue
+                base = slot * res * r2
+                free = block_free[slot]
+                for l in range(res * r2):
                     if state[base + l] != SEEN_FREE:
                         continue
-                    ix = (tx + key_origin[0]) * res + (l & m)
-                    iy = (ty + key_origin[1]) * res + ((l // res) & m)
-                    iz = (tz + key_origin[2]) * res + l // (res * res)
+                    lx, ly, lz = l & m, (l // res) & m, l // r2
+                    if free and 0 < lx < m and 0 < ly < m and 0 < lz < m:
+                        continue  # every face neighbour is in this block, and seen free
+                    ix, iy, iz = bx + lx, by + ly, bz + lz
                     for s in range(n_steps):
                         jx, jy, jz = ix + steps[s, 0], iy + steps[s, 1], iz + steps[s, 2]
                         if not in_bounds(lo, hi, jx * vs, jy * vs, jz * vs):
                             continue
-                        idx = lookup(key_origin, table, res, jx, jy, jz)
+                        kx, ky, kz = lx + steps[s, 0], ly + steps[s, 1], lz + steps[s, 2]
+                        if 0 <= kx < res and 0 <= ky < res and 0 <= kz < res:
+                            idx = base + (kz * res + ky) * res + kx  # in the same block
+                        else:
+                            idx = lookup(key_origin, table, res, jx, jy, jz)
                         if idx >= 0 and state[idx] != UNKNOWN:
                             continue
                         if n == out.shape[0]:
@@ -324,3 +341,33 @@ def seen_and_precisions(slots, r3, state, precision):
                 out[n] = precision[base + k]
                 n += 1
     return seen, out
+
+
+@njit(cache=True, error_model="numpy")
+def select_voxels(keys, slots, res, state, which):
+    """The voxels of the blocks ``keys`` (M, 3) at buffer ``slots`` (M,) whose state is
+    ``which`` (-1: any but unknown): their voxel indices (N, 3) and flat buffer indices (N,),
+    block by block in the given order and voxel by voxel in buffer order."""
+    r3 = res * res * res
+    m = res - 1
+    n = 0
+    for b in range(slots.shape[0]):
+        base = slots[b] * r3
+        for k in range(r3):
+            st = state[base + k]
+            if (st != UNKNOWN) if which < 0 else (st == which):
+                n += 1
+    idx = np.empty((n, 3), dtype=np.int64)
+    flat = np.empty(n, dtype=np.int64)
+    n = 0
+    for b in range(slots.shape[0]):
+        base = slots[b] * r3
+        for k in range(r3):
+            st = state[base + k]
+            if (st != UNKNOWN) if which < 0 else (st == which):
+                idx[n, 0] = keys[b, 0] * res + (k & m)
+                idx[n, 1] = keys[b, 1] * res + ((k // res) & m)
+                idx[n, 2] = keys[b, 2] * res + k // (res * res)
+                flat[n] = base + k
+                n += 1
+    return idx, flat
