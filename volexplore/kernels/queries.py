@@ -343,6 +343,11 @@ def seen_and_precisions(slots, r3, state, precision):
     return seen, out
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _wanted(st, which):
+    return (st != UNKNOWN) if which < 0 else (st == which)
+
+
 @njit(cache=True, error_model="numpy")
 def select_voxels(keys, slots, res, state, which):
     """The voxels of the blocks ``keys`` (M, 3) at buffer ``slots`` (M,) whose state is
@@ -350,21 +355,17 @@ def select_voxels(keys, slots, res, state, which):
     block by block in the given order and voxel by voxel in buffer order."""
     r3 = res * res * res
     m = res - 1
+    count = 0  # first the number selected, then the selection
+    for b in range(slots.shape[0]):
+        block = state[slots[b] * r3:(slots[b] + 1) * r3]
+        count += np.count_nonzero(block != UNKNOWN) if which < 0 else np.count_nonzero(block == which)
+    idx = np.empty((count, 3), dtype=np.int64)
+    flat = np.empty(count, dtype=np.int64)
     n = 0
     for b in range(slots.shape[0]):
         base = slots[b] * r3
         for k in range(r3):
-            st = state[base + k]
-            if (st != UNKNOWN) if which < 0 else (st == which):
-                n += 1
-    idx = np.empty((n, 3), dtype=np.int64)
-    flat = np.empty(n, dtype=np.int64)
-    n = 0
-    for b in range(slots.shape[0]):
-        base = slots[b] * r3
-        for k in range(r3):
-            st = state[base + k]
-            if (st != UNKNOWN) if which < 0 else (st == which):
+            if _wanted(state[base + k], which):
                 idx[n, 0] = keys[b, 0] * res + (k & m)
                 idx[n, 1] = keys[b, 1] * res + ((k // res) & m)
                 idx[n, 2] = keys[b, 2] * res + k // (res * res)
