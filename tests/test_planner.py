@@ -374,6 +374,37 @@ def test_a_voxel_seen_free_beside_the_surface_counts_as_possible_surface():
     assert pred.known_free(here, 0.2)[0]
 
 
+def test_the_collision_rule_passes_balls_in_all_free_blocks_as_its_voxel_loop_does():
+    """``ball_known_free``'s fast path (every block within a voxel of the reach all seen free:
+    pass) gives the answers of the voxel loop itself, which a table of no free block forces,
+    for both rules, on a grid of positions through free space, the band and unseen space."""
+    from volexplore.kernels.queries import ball_known_free
+
+    tsdf, _ = wall_map(2.0)
+    tsdf.mark_free(np.array([[0.0, 0.0, 0.9]]), 0.8)  # a large free region: blocks all seen free
+    pred = MeasurementPredictor(tsdf, vx.RowSensor(10, 60.0), sigma0=1.0, bounds=BOUNDS)
+    pred.refresh()
+    v = tsdf.view()
+    res, vs = v.block_resolution, v.voxel_size
+
+    def in_free_blocks(p, r=6):  # the blocks within a voxel of the reach (0.2 m + half a diagonal) all free
+        lo, hi = (np.round(p / vs).astype(int) - r) // res, (np.round(p / vs).astype(int) + r) // res
+        blocks = np.stack(np.meshgrid(*(np.arange(a, b + 1) for a, b in zip(lo, hi)), indexing="ij"), -1).reshape(-1, 3)
+        t = blocks - v.key_origin
+        inside = np.all((t >= 0) & (t < v.table.shape), axis=1)
+        return inside.all() and all(v.table[tuple(k)] >= 0 and v.block_free[v.table[tuple(k)]] for k in t)
+
+    g = np.stack(np.meshgrid(np.arange(-0.8, 0.81, 0.07), np.arange(-0.6, 0.61, 0.09), np.arange(0.2, 2.3, 0.07),
+                             indexing="ij"), -1).reshape(-1, 3)
+    for strict in (False, True):
+        answers = [ball_known_free(g, 0.2, v.key_origin, v.table, free, v.block_resolution, v.voxel_size, v.mean,
+                                   v.state, pred.lo, pred.hi, np.nan, np.full(3, np.inf), strict,
+                                   np.zeros(len(v.state), dtype=np.uint8))
+                   for free in (v.block_free, np.zeros_like(v.block_free))]
+        assert np.array_equal(answers[0], answers[1]) and answers[0].any() and not answers[0].all()
+    assert sum(in_free_blocks(p) for p in g) > 50  # the fast path is taken for these
+
+
 def test_a_ball_that_overlaps_unknown_space_is_never_admissible():
     """Positions whose centre voxel is seen free but whose ball reaches outside the
     camera's frustum (unseen space): not admissible; the same distance from the wall well

@@ -233,7 +233,7 @@ class MeasurementPredictor:
         size = len(v.state) if self.strict_clearance else 0  # 2D's plain rule asks nothing
         if self._beside is None or len(self._beside) != size:  # a new snapshot: nothing asked yet
             self._beside = np.zeros(size, dtype=np.uint8)
-        return ball_known_free(pts, float(radius), v.key_origin, v.table, v.block_resolution, v.voxel_size,
+        return ball_known_free(pts, float(radius), v.key_origin, v.table, v.block_free, v.block_resolution, v.voxel_size,
                                v.mean, v.state, self.lo, self.hi, layer_z, body, self.strict_clearance,
                                self._beside)
 

@@ -11,11 +11,12 @@ import numpy as np
 from numba import njit, prange
 
 from .integration import project
-from .voxels import SEEN_FREE, TSDF, UNKNOWN, block_shift, in_bounds, lookup, voxel_key
+from .voxels import SEEN_FREE, TSDF, UNKNOWN, block_shift, block_slot, in_bounds, lookup, voxel_key
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, body, strict, beside):
+def ball_known_free(points, radius, key_origin, table, block_free, res, vs, mean, state, lo, hi, layer_z, body, strict,
+                    beside):
     """Collision check of robot positions against the map (Sec. VI).
 
     A position ``p`` inside the bounds is admissible when every voxel of the robot's
@@ -44,6 +45,10 @@ def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo,
     ``mu_v + e`` over the true distance for a voxel centre up to ``s`` off the segment
     towards a point-like obstacle.
 
+    Where every block within a voxel of the reach is all seen free (``block_free``), the
+    position passes at once: each voxel of the ball and each of their face neighbours is seen
+    free, which passes both rules, so the answer is the one the voxel loop would give.
+
     ``beside``: with ``strict``, a per-voxel memo of :func:`beside_surface` for this map
     view (uint8, as long as ``state``: 0 not yet asked, 1 no, 2 yes), zeroed by its owner
     whenever the map changes; the overlapping balls of one plan ask it of the same voxels
@@ -56,14 +61,14 @@ def ball_known_free(points, radius, key_origin, table, res, vs, mean, state, lo,
     need = radius + 2.0 * s * s / radius if strict else radius
     r = int(math.ceil(reach / vs))
     for q in prange(n):
-        out[q] = _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r,
-                                reach, need, body, strict, beside)
+        out[q] = _ball_free_one(q, points, radius, key_origin, table, block_free, res, vs, mean, state, lo, hi,
+                                layer_z, r, reach, need, body, strict, beside)
     return out
 
 
 @njit(cache=True, error_model="numpy")
-def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, lo, hi, layer_z, r, reach, need,
-                   body, strict, beside):
+def _ball_free_one(q, points, radius, key_origin, table, block_free, res, vs, mean, state, lo, hi, layer_z, r,
+                   reach, need, body, strict, beside):
     px, py, pz = points[q, 0], points[q, 1], points[q, 2]
     planar = layer_z == layer_z
     if planar:
@@ -73,6 +78,9 @@ def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, l
     cx = int(round(px / vs))
     cy = int(round(py / vs))
     cz = int(round(pz / vs))
+    if not planar and _free_blocks(key_origin, table, block_free, res, cx - r - 1, cx + r + 1, cy - r - 1, cy + r + 1,
+                                   cz - r - 1, cz + r + 1):
+        return True  # the ball and the voxels beside it lie in blocks all seen free
     r2 = radius * radius
     reach2 = reach * reach
     rz = 0 if planar else r
@@ -108,6 +116,20 @@ def _ball_free_one(q, points, radius, key_origin, table, res, vs, mean, state, l
                     # Seen free, yet beside a voxel within a voxel of the surface: carved at a
                     # silhouette edge (a ray passing the edge took the far depth), so the surface
                     # may lie anywhere in its cell.  Only outside the reach does it pass.
+                    return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _free_blocks(key_origin, table, block_free, res, x0, x1, y0, y1, z0, z1):
+    """Whether every block holding a voxel of ``[x0, x1] x [y0, y1] x [z0, z1]`` exists and is
+    all seen free."""
+    sh = block_shift(res)
+    for bx in range(x0 >> sh, (x1 >> sh) + 1):
+        for by in range(y0 >> sh, (y1 >> sh) + 1):
+            for bz in range(z0 >> sh, (z1 >> sh) + 1):
+                slot = block_slot(key_origin, table, res, bx << sh, by << sh, bz << sh)
+                if slot < 0 or not block_free[slot]:
                     return False
     return True
 
