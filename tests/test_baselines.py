@@ -69,12 +69,13 @@ def test_frontier_voxels_cluster_by_face_edge_and_corner_contact():
 
 
 # --------------------------------------------------------------------- NBV gain
-def slice_map():
-    """A 2D slice map: seen free around the origin, and an occupied wall (TSDF voxels
-    behind a surface) across x = 0.4 m."""
-    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3, slice_height=0.5)
-    tsdf.mark_free(np.array([[0.0, 0.0, 0.5]]), 0.2)
-    wall = np.array([[0.4, y * VOXEL, 0.5] for y in range(-30, 31)])
+def slice_map(free_radius=0.2, slice_height=0.5, wall_z=(0.5,)):
+    """A 2D slice map: seen free around the origin (``free_radius``), and an occupied wall
+    (TSDF voxels behind a surface, mean -1 cm) across x = 0.4 m from y = -1.5 to 1.5 m, at
+    heights ``wall_z``; 3D where ``slice_height`` is None."""
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3, slice_height=slice_height)
+    tsdf.mark_free(np.array([[0.0, 0.0, 0.5]]), free_radius)
+    wall = np.array([[0.4, y * VOXEL, z] for y in range(-30, 31) for z in wall_z])
     tsdf.mark_free(wall, 0.01)  # allocates the wall's blocks
     flat, _ = tsdf._flat_indices(np.round(wall / VOXEL).astype(np.int64))
     mean, precision, state = tsdf._buffers()

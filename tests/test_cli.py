@@ -146,7 +146,7 @@ def test_the_default_step_budget_scales_with_the_bounds():
     box = (np.zeros(3), np.array([28.95, 29.05, 1.0]))  # the Intel map's bounds: 841 m^2
     assert step_budget(ExploreConfig(), box, planar=True) == 3533  # ceil(4.2 steps per m^2)
     office = (np.array([36.0, 17.0, 0.0]), np.array([48.9, 27.05, 2.5]))  # 324 m^3
-    assert step_budget(ExploreConfig(), office, planar=False) == 406  # ceil(1.25 steps per m^3)
+    assert step_budget(ExploreConfig(), office, planar=False) == 811  # ceil(2.5 steps per m^3)
     assert step_budget(ExploreConfig(max_steps=7), box, planar=True) == 7
 
 

@@ -285,6 +285,10 @@ def test_the_goal_order_defaults_to_the_tour_in_2d_and_the_nearest_cluster_in_3d
     assert given.for_mode(planar=True).frontier.order == "nearest"
     goals, _ = _wedge_layer()  # a 2D layer built from the library's config
     assert goals.order == "tour"
+    # The viewpoints' ray cast likewise: off in 2D, on in 3D.
+    assert Config().for_mode(planar=True).frontier.ray_cast_viewpoints is False
+    assert Config().for_mode(planar=False).frontier.ray_cast_viewpoints is True
+    assert goals.ray_cast_viewpoints is False
 
 
 def test_a_stall_holds_the_global_layer_until_its_visit_ends():
@@ -343,3 +347,96 @@ def test_a_stall_holds_the_global_layer_until_its_visit_ends():
     assert run(True, growth) == (["global", "global", "global", "global", "tree", "tree"], [0, 4, 5])
     assert run(False, growth) == (["global", "tree", "tree", "tree", "tree", "tree"], [0, 1, 2, 3, 4, 5])
     assert run(None, growth) == run(True, growth)  # the 3D default
+
+
+def _walled_map(slice_height=0.5):
+    """Seen free space round the origin (radius 0.6 m) and a wall across x = 0.4 m (TSDF
+    voxels behind a surface, mean -1 cm) from y = -1.5 to 1.5 m; 2D where ``slice_height``
+    is a number, else 3D (the wall from z = 0.25 to 0.55 m)."""
+    from test_baselines import slice_map
+
+    return slice_map(0.6, slice_height, [0.5] if slice_height is not None else np.arange(5, 12) * 0.05)
+
+
+def test_a_viewpoint_sees_the_voxels_in_range_and_view_that_no_surface_hides():
+    """``MeasurementPredictor.visible_targets`` (the global layer's viewpoint test): a level
+    turn in place at the origin sees a voxel at a horizontal distance within the sensor's
+    range, inside its vertical half field of view (3D) and with no occupied voxel on the line
+    of sight; unknown voxels do not hide (NBVP's and FUEL's rule).  Counted by hand."""
+    bounds = (np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 1.0]))
+    origin = np.array([[0.0, 0.0, 0.5]])
+    # 2D: the row sensor's 0.12-1.02 m.
+    pred = MeasurementPredictor(_walled_map(), vx.RowSensor(9, 80.0, 0.12, 1.02), sigma0=1.0, bounds=bounds)
+    seen = [[0.2, 0.0, 0.5], [0.0, -0.3, 0.5], [-0.9, 0.0, 0.5],  # in range, free or unknown on the way
+            [0.4, 0.0, 0.5]]  # the wall's own voxel (it hides what lies behind it)
+    hidden = [[0.6, 0.0, 0.5], [0.9, 0.3, 0.5]]  # behind the wall
+    out_of_range = [[0.1, 0.0, 0.5], [0.0, 1.1, 0.5]]
+    targets = np.array(seen + hidden + out_of_range)
+    assert pred.visible_targets(origin, targets)[0] == len(seen)
+    assert pred.visible_targets(origin, targets, max_range=0.5)[0] == 3  # (the wall at 0.4 m, and 0.2, 0.3)
+    # From beyond the wall's end (y = 2 m) the voxel behind it is in sight.
+    assert pred.visible_targets(np.array([[0.6, 2.0, 0.5]]), np.array([[0.6, 1.6, 0.5]]))[0] == 1
+    # 3D: a camera of 45 degrees vertical field of view (tan 22.5 deg = 0.414), 0.12-1.02 m.
+    camera = vx.PinholeCamera.from_fov(64, 48, 58.0, 45.0, min_range=0.12, max_range=1.02)
+    pred = MeasurementPredictor(_walled_map(None), camera, sigma0=1.0, bounds=bounds)
+    targets = np.array([[-0.5, 0.0, 0.7],    # 0.2 m up at 0.5 m: inside (0.207 m allowed)
+                        [-0.5, 0.0, 0.75],   # 0.25 m up: above the field of view
+                        [0.6, 0.0, 0.5],     # behind the wall
+                        [1.0, 0.0, 0.9],     # 0.4 m up at 1 m, over the wall (z 0.66 at x 0.4, top 0.575)
+                        [0.0, 0.7, 0.3]])    # 0.2 m down at 0.7 m: inside
+    assert pred.visible_targets(origin, targets)[0] == 3
+
+
+def test_a_cluster_that_no_viewpoint_sees_is_given_up_on_at_once():
+    """FUEL's viewpoint test (``frontier.ray_cast_viewpoints``): unseen voxels just behind
+    the wall (x = 0.45 m) are within the sight footprint of the known-free cells in front of
+    it, but every line of sight from there crosses the wall.  With the test the cluster has
+    no viewpoint and is given up on at once, with its reason; without it the cells in front
+    of the wall are its goal.  Unseen voxels beyond the free disc's rim in -x are seen from
+    the cells beside them: their goal is those cells."""
+    from volexplore.config import config_from_dict
+    from volexplore.frontier import Replan
+
+    bounds = (np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 1.0]))
+    config = config_from_dict({"frontier": {"ray_cast_viewpoints": True}})
+    pred = MeasurementPredictor(_walled_map(), vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
+    prims = differential_drive_primitives([0.0, 0.5], [-0.8, 0.0, 0.8], 1.0)
+    goals = build_global_goals(config, pred, prims, planar=True)
+    robot = pose_from_xyz_yaw(-0.3, 0.0, 0.5, 0.0)
+    grid = goals.grid
+    free = grid.free_centres(robot)
+    start = np.zeros(grid.shape, dtype=bool)
+    cell = grid.cells(robot[:3, 3])[0]
+    start[tuple(cell)] = True
+    from_robot = wavefront(free, start)
+    here = Replan(robot, robot[None], np.array([-1]), np.array([-1]), free, free, from_robot, cell, start, start, 0.0)
+
+    def cluster(points):
+        voxels = np.array(points, dtype=np.float64)
+        cells = grid.cells(voxels)
+        mask = np.zeros(grid.shape, dtype=bool)
+        mask[tuple(cells.T)] = True
+        return cells, voxels, grid.within(mask, goals._sight) & free
+
+    behind = [[0.45, y * 0.05, 0.5] for y in range(-10, 11)]
+    cells, voxels, footprint = cluster(behind)
+    assert np.isfinite(from_robot[footprint]).any()  # reachable cells in its sight footprint
+    assert goals._seeing(footprint, voxels, here) is None
+    plan, tried = goals._visit_nearest([(cells, voxels)], here)
+    assert plan is None and tried
+    assert goals.given_up == [(len(np.unique(cells, axis=0)), "no viewpoint sees it (ray cast through the map)")]
+    assert (goals.tries[tuple(cells.T)] >= config.frontier_planner.max_tries).all()
+    # Without the test the cells in front of the wall are its goal: headed for (this replan has
+    # no tree to drive by, so the drive counts one try, no give-up).
+    plain = build_global_goals(config_from_dict({"frontier": {"ray_cast_viewpoints": False}}), pred, prims,
+                               planar=True)
+    plan, tried = plain._visit_nearest([(cells, voxels)], here)
+    assert tried and plain.given_up == [] and plain.tries[tuple(cells.T)].max() == 1
+    # Unseen voxels beyond the disc's rim on the open side: seen, their goal the cells that see them.
+    rim = [[-0.65, y * 0.05, 0.5] for y in range(-5, 6)]
+    cells, voxels, footprint = cluster(rim)
+    seeing = goals._seeing(footprint, voxels, here)
+    assert seeing is not None and seeing.any() and not (seeing & ~footprint).any()
+    origins = grid.centres(np.argwhere(seeing))
+    origins[:, 2] = 0.5
+    assert (pred.visible_targets(origins, voxels) >= config.frontier_planner.min_cluster).all()

@@ -56,6 +56,7 @@ def compile_half(half: str) -> None:
             agent.tsdf.frontiers(agent.predictor.lo, agent.predictor.hi)
             agent.tsdf.voxels(VoxelState.TSDF)  # the map's voxels (mesh extraction, the recording)
             agent.predictor.visible_unknown((T @ agent.T_body_sensor)[None])
+            agent.predictor.visible_targets(T[:3, 3][None], T[:3, 3][None] + 1.0)  # the global layer's viewpoints
             wavefront(np.ones((2, 2, 1), dtype=bool), np.eye(2, dtype=bool)[:, :, None])
             if not explorer.planar:  # the 3D evaluation's surface look-up
                 v = agent.tsdf.view()

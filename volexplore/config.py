@@ -67,6 +67,11 @@ MODE_DEFAULTS = {
     # Intel map (seeds 0-3) 96.0, 96.7, 92.6, 97.0 % against 97.6, 96.3, 97.6, 97.0 % (README,
     # "Global exploration"), so 2D keeps the hand-over of before.
     "frontier.hold_visit": {"2d": False, "3d": True},
+    # The global layer's viewpoints tested by a ray cast through the map: office seeds 0-2 end by
+    # themselves at 567-616 steps with 99.9-100 % completeness; in 2D the circles took 192 steps
+    # on average against 171 without it (hallway 295 against 307), so 2D keeps the sight
+    # footprint alone (README, "Global exploration").
+    "frontier.ray_cast_viewpoints": {"2d": False, "3d": True},
 }
 
 
@@ -175,7 +180,9 @@ class ExploreConfig:
     #: by itself when no frontier cluster is left; the budget is a cap.
     max_steps: int | None = None
     steps_per_area: float = 4.2  #: 2D default budget per m^2 of the bounds (Intel: 3533 steps)
-    steps_per_volume: float = 1.25  #: 3D default budget per m^3 of the bounds (the bounded office: 406 steps)
+    #: 3D default budget per m^3 of the bounds (the bounded office: 811 steps; its runs end by
+    #: themselves at 567-616, README "Global exploration"; at 1.25, 406 steps, they never did)
+    steps_per_volume: float = 2.5
     max_sim_time: float = 3600.0  #: simulated time budget, s
     stop_info: float = 0.5  #: nats: a replan whose best path is worth less counts as uninformative
     patience: int = 10  #: stop after this many uninformative replans in a row
@@ -229,6 +236,11 @@ class FrontierConfig:
     #: cluster: looked around at a viewpoint, or the drive to it stalled), instead of until the
     #: map grows again, which the global layer's own drive makes it do; default: see MODE_DEFAULTS
     hold_visit: bool | None = None
+    #: a cluster's viewpoints are the known-free cells from which a ray cast through the map
+    #: sees ``frontier_planner.min_cluster`` of its voxels (in range and vertical field of view,
+    #: no surface on the way; FUEL's viewpoint test), not its sight footprint alone, and a
+    #: cluster that no known-free cell sees is given up on at once; default: see MODE_DEFAULTS
+    ray_cast_viewpoints: bool | None = None
 
     def __post_init__(self) -> None:
         if self.stall_steps < 1:

@@ -9,7 +9,8 @@ information that never comes (the agent sees the map stop growing,
 :meth:`volexplore.agent.Agent.stalled`).  The global layer then supplies the goal: the
 frontier voxels (unseen voxels next to seen free space) are clustered, each cluster's
 viewpoints are the known-free cells from which a look-around sees part of it
-(:meth:`WavefrontGrid.sight`), and the robot drives to the cluster nearest by path length
+(:meth:`WavefrontGrid.sight`; with ``frontier.ray_cast_viewpoints``, those from which a ray
+cast through the map sees enough of it, :meth:`FrontierPlanner._seeing`), and the robot drives to the cluster nearest by path length
 over known free space (a breadth-first wavefront), or to the first of the shortest tour
 through all of them (``frontier.order = "tour"``, after FUEL: :func:`open_tour`; the 2D
 default, the nearest the 3D one, :data:`volexplore.config.MODE_DEFAULTS`); a
@@ -270,7 +271,11 @@ class FrontierPlanner:
     with fewer than ``min_cluster`` voxels left is no candidate, unless no larger one is
     reachable and the look-around at its nearest viewpoint would reveal ``min_reveal`` of
     unseen space (m^2 in 2D, m^3 in 3D, :meth:`_reveals`: a door seen only at a grazing
-    angle leaves a few frontier voxels in front of a whole room).  After tries, the candidates
+    angle leaves a few frontier voxels in front of a whole room).  With ``ray_cast_viewpoints``
+    (the global layer's ``frontier.ray_cast_viewpoints``) a goal cell must also see
+    ``min_cluster`` of the cluster's voxels by a ray cast through the map (FUEL's viewpoint
+    test, :meth:`_seeing`), and a cluster that no known-free cell sees is given up on at
+    once.  After tries, the candidates
     are ranked again in the same replan (the far part of a cluster tried around the robot
     is still one).  With no candidate left, or none reachable, the plan has no first step
     and says why.
@@ -282,11 +287,14 @@ class FrontierPlanner:
     uses_global_goals = False
 
     def __init__(self, config: FrontierPlannerConfig, tree: PrimitiveTree, max_nodes: int,
-                 order: str = "nearest") -> None:
+                 order: str = "nearest", ray_cast_viewpoints: bool = False) -> None:
         self.config = config
         #: "nearest": the nearest cluster first (Yamauchi); "tour": the first of the shortest
         #: open tour through all clusters (:meth:`_tour`, after FUEL)
         self.order = order
+        #: a viewpoint is a cell from which a ray cast through the map sees enough of its
+        #: cluster (:meth:`_seeing`); a cluster that none sees is given up on at once
+        self.ray_cast_viewpoints = ray_cast_viewpoints
         self.tree = tree
         self.primitives = tree.primitives
         self.predictor = tree.predictor
@@ -354,27 +362,27 @@ class FrontierPlanner:
         labels = cluster_frontiers(frontiers, tsdf.voxel_size)
         cells = self.grid.cells(frontiers)
         self.goal = GoalView(frontiers, labels, np.zeros((0, 3)), np.zeros((0, 3)))
-        if not self._candidates(cells, labels) \
-                and not (c.min_reveal > 0 and self._candidates(cells, labels, True)):
+        if not self._candidates(frontiers, cells, labels) \
+                and not (c.min_reveal > 0 and self._candidates(frontiers, cells, labels, True)):
             return self._stop(root, "no frontier cluster left", t_start)
         cell = self.grid.cells(root[:3, 3])[0]
         self._recent.append(root.copy())
-        step = self._drive(root, cell, cells, labels, t_start)
-        if step is None and self._closed.any() and self._candidates(cells, labels):
+        step = self._drive(root, cell, frontiers, cells, labels, t_start)
+        if step is None and self._closed.any() and self._candidates(frontiers, cells, labels):
             # Nothing reachable through the ways that stalled drives closed: they were closed
             # from elsewhere (a narrow door the robot failed to pass may be the only way out
             # of where it is now).  Reopen them; the clusters' tries still count each stall.
             self._closed[:] = False
             self.reopened += 1
-            step = self._drive(root, cell, cells, labels, t_start)
+            step = self._drive(root, cell, frontiers, cells, labels, t_start)
         if step is not None:
             return step
-        if not self._candidates(cells, labels):  # tries used the last ones up, or small ones reveal too little
+        if not self._candidates(frontiers, cells, labels):  # tries used the last ones up, or small ones reveal too little
             return self._stop(root, "no frontier cluster left", t_start)
         return self._stop(root, "no reachable frontier cluster left", t_start)
 
-    def _drive(self, root: np.ndarray, cell: np.ndarray, cells: np.ndarray, labels: np.ndarray,
-               t_start: float) -> Plan | None:
+    def _drive(self, root: np.ndarray, cell: np.ndarray, frontiers: np.ndarray, cells: np.ndarray,
+               labels: np.ndarray, t_start: float) -> Plan | None:
         """The step towards the nearest reachable cluster (or the tour's first), or a
         look-around on arrival; None where no cluster is reachable or tries used them up."""
         c = self.config
@@ -396,7 +404,7 @@ class FrontierPlanner:
                       self._seen_from(cell), t_start)
         # Once no large cluster is reachable, the small ones whose look-around reveals enough.
         for small in (False, True) if self.config.min_reveal > 0 else (False,):
-            while candidates := self._candidates(cells, labels, small):
+            while candidates := self._candidates(frontiers, cells, labels, small):
                 step, tried = self._visit_nearest(candidates, here, small)
                 if step is not None:
                     return step
@@ -418,7 +426,7 @@ class FrontierPlanner:
         start[tuple(cell)] = True
         return node_poses, parent, prim, free, tree, wavefront(free, start)
 
-    def _visit_nearest(self, candidates: list[np.ndarray], here: Replan,
+    def _visit_nearest(self, candidates: list[tuple[np.ndarray, np.ndarray]], here: Replan,
                        small: bool = False) -> tuple[Plan | None, bool]:
         """The step towards (or the look-around at) the nearest candidate cluster that is
         still to visit from ``here``, or None; and whether tries were counted on the way (at
@@ -427,11 +435,17 @@ class FrontierPlanner:
         only where its look-around would reveal ``min_reveal`` (:meth:`_reveals`, evaluated
         nearest first as the visits need them)."""
         c = self.config
+        tries = int(self.tries.sum())
         ranked = []
-        for mine in candidates:
+        for mine, voxels in candidates:
             mask = np.zeros(self.grid.shape, dtype=bool)
             mask[tuple(mine.T)] = True
             goal = self.grid.within(mask, self._sight) & here.free
+            if self.ray_cast_viewpoints and not small and goal.any():  # (small ones: their own ray cast)
+                goal = self._seeing(goal, voxels, here)
+                if goal is None:  # no known-free cell sees it: given up on at once
+                    self._tried(mask, "no viewpoint sees it (ray cast through the map)", give_up=True)
+                    continue
             d = here.from_robot[goal].min() if goal.any() else math.inf
             if math.isfinite(d):
                 ranked.append((d, len(mine), mask, goal))
@@ -440,7 +454,6 @@ class FrontierPlanner:
             ranked = (r for r in ranked if self._reveals(r[3], r[0], here) >= self.config.min_reveal)
         elif self.order == "tour":
             ranked = self._tour(ranked, here)
-        tries = int(self.tries.sum())
         for d, size, mask, goal in ranked:
             if goal[tuple(here.cell)]:
                 # Arrived: look around (Yamauchi's sensor sweep), or count the visit at once
@@ -590,16 +603,57 @@ class FrontierPlanner:
             self.goal.tour[:, 2] = here.root[2, 3]
         return [ranked[k - 1] for k in order]
 
-    def _candidates(self, cells: np.ndarray, labels: np.ndarray, small: bool = False) -> list[np.ndarray]:
-        """The wavefront cells of each cluster's voxels not yet given up on, for the clusters
+    def _candidates(self, frontiers: np.ndarray, cells: np.ndarray, labels: np.ndarray,
+                    small: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The wavefront cells and the centres of each cluster's voxels not yet given up on
+        (``frontiers`` (N, 3), their ``cells`` and cluster ``labels``), for the clusters
         with at least ``min_cluster`` such voxels (``small``: with some, but fewer)."""
         out = []
         for k in range(int(labels.max()) + 1 if len(labels) else 0):
-            mine = cells[labels == k]
-            live = mine[self.tries[tuple(mine.T)] < self.config.max_tries]
+            mine = np.flatnonzero(labels == k)
+            live = mine[self.tries[tuple(cells[mine].T)] < self.config.max_tries]
             if (0 < len(live) < self.config.min_cluster) if small else len(live) >= self.config.min_cluster:
-                out.append(live)
+                out.append((cells[live], frontiers[live]))
         return out
+
+    def _seeing(self, goal: np.ndarray, voxels: np.ndarray, here: Replan) -> np.ndarray | None:
+        """The cells of ``goal`` (the known-free cells within the look-around's sight of a
+        cluster) from which a level turn in place sees at least ``min_cluster`` of its voxels
+        (centres ``voxels``; all of them where fewer) by a ray cast through the map
+        (:meth:`MeasurementPredictor.visible_targets`: in range and vertical field of view,
+        no surface on the line of sight): FUEL's viewpoint test.  Reachable cells are tested
+        nearest first, ``_SEE_CHUNK`` at a time, and the first that see enough are the goal
+        (empty where the reachable ones see too little but an unreachable one sees enough);
+        None where no cell of ``goal`` sees enough.  At most ``_SEE_CELLS`` cells of each
+        kind are tested (spread over the rest beyond the nearest), each against at most
+        ``_SEE_VOXELS`` of the voxels (evenly spread, the count scaled up)."""
+        pick = np.unique(np.linspace(0, len(voxels) - 1, min(len(voxels), _SEE_VOXELS)).round().astype(np.int64))
+        targets, scale = voxels[pick], len(voxels) / len(pick)
+        need = min(self.config.min_cluster, len(voxels))
+        idx = np.argwhere(goal)
+        d = here.from_robot[tuple(idx.T)]
+        reachable = np.isfinite(d)
+        near = idx[reachable][np.argsort(d[reachable], kind="stable")]
+        out = np.zeros(goal.shape, dtype=bool)
+        for chunk in _spread(len(near)):
+            cells = near[chunk]
+            ok = self._sees(cells, targets, here) * scale >= need
+            if ok.any():
+                out[tuple(cells[ok].T)] = True
+                return out
+        far = idx[~reachable]
+        for chunk in _spread(len(far)):
+            if (self._sees(far[chunk], targets, here) * scale >= need).any():
+                return out  # seen from a cell the robot cannot reach now
+        return None
+
+    def _sees(self, cells: np.ndarray, targets: np.ndarray, here: Replan) -> np.ndarray:
+        """How many of ``targets`` a look-around at each cell's centre sees (2D: at the
+        robot's height)."""
+        origins = self.grid.centres(cells)
+        if self.grid.planar:
+            origins[:, 2] = here.root[2, 3]
+        return self.predictor.visible_targets(origins, targets)
 
     def _reveals(self, goal: np.ndarray, d: float, here: Replan) -> float:
         """The unseen area (2D, m^2) or volume (3D, m^3) that the look-around on arrival at
@@ -672,11 +726,15 @@ class FrontierPlanner:
         if self.grid.planar:
             self.goal.target[:, 2] = self.goal.viewpoints[:, 2] = self._last_position[2]
 
-    def _tried(self, mask: np.ndarray, reason: str) -> None:
-        """One try at the clusters with voxels in ``mask``'s cells; cells that reach
-        ``max_tries`` are given up on, and the reason is kept (:attr:`given_up`)."""
+    def _tried(self, mask: np.ndarray, reason: str, give_up: bool = False) -> None:
+        """One try at the clusters with voxels in ``mask``'s cells (``give_up``: all of
+        them at once); cells that reach ``max_tries`` are given up on, and the reason is
+        kept (:attr:`given_up`)."""
         done = self.tries >= self.config.max_tries
-        self.tries[mask] += 1
+        if give_up:
+            self.tries[mask] = np.maximum(self.tries[mask], self.config.max_tries)
+        else:
+            self.tries[mask] += 1
         newly = mask & ~done & (self.tries >= self.config.max_tries)
         if newly.any():
             self.given_up.append((int(newly.sum()), reason))
@@ -706,6 +764,25 @@ class FrontierPlanner:
         plan = self._in_place(root, None, 0.0, t_start)
         plan.stop_reason = reason
         return plan
+
+
+#: The viewpoint test's budget (:meth:`FrontierPlanner._seeing`): cells tested a batch at a
+#: time, cells tested per cluster and kind at most, voxels of a cluster tested at most.
+_SEE_CHUNK, _SEE_CELLS, _SEE_VOXELS = 32, 512, 128
+
+
+def _spread(n: int) -> list[np.ndarray]:
+    """Batches of indices into ``n`` items ordered nearest first: the nearest
+    ``_SEE_CHUNK`` at a time, and beyond the first two batches, where more than
+    ``_SEE_CELLS`` are left, an even spread of the rest up to that many."""
+    idx = np.arange(n)
+    head = 2 * _SEE_CHUNK
+    if n > _SEE_CELLS:
+        rest = idx[head:]
+        idx = np.concatenate([idx[:head], rest[np.linspace(0, len(rest) - 1, _SEE_CELLS - head).round()
+                                               .astype(np.int64)]])
+        idx = np.unique(idx)
+    return [idx[i:i + _SEE_CHUNK] for i in range(0, len(idx), _SEE_CHUNK)]
 
 
 def open_tour(cost: np.ndarray) -> list[int]:
@@ -774,4 +851,6 @@ def build_global_goals(config: Config, predictor: MeasurementPredictor, primitiv
         return None
     tree = PrimitiveTree(config.planner, primitives, predictor, config.robot.radius, planar)
     return FrontierPlanner(config.frontier_planner, tree, config.planner.max_nodes,
-                           order=mode_default(config.frontier.order, "frontier.order", planar))
+                           order=mode_default(config.frontier.order, "frontier.order", planar),
+                           ray_cast_viewpoints=mode_default(config.frontier.ray_cast_viewpoints,
+                                                            "frontier.ray_cast_viewpoints", planar))

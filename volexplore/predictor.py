@@ -21,7 +21,7 @@ from .config import Config, SensorConfig, mode_default
 from .errors import InputError
 from .kernels import prediction as P
 from .kernels.integration import PINHOLE
-from .kernels.queries import ball_known_free, visible_unknown
+from .kernels.queries import ball_known_free, visible_targets, visible_unknown
 from .sensors import PinholeCamera, RowSensor, Sensor
 from .tsdf import GaussianTSDF, MapView, sensor_params
 
@@ -216,6 +216,21 @@ class MeasurementPredictor:
         return visible_unknown(self.kind, self.params, poses, float(self.sensor.min_range),
                                float(self.sensor.max_range), v.key_origin, v.table, v.block_resolution,
                                v.voxel_size, v.mean, v.state, self.lo, self.hi, layer_z, int(stride))
+
+    def visible_targets(self, origins: np.ndarray, targets: np.ndarray, max_range: float | None = None) -> np.ndarray:
+        """How many of the voxels centred at ``targets`` (T, 3) a level turn in place at each
+        of ``origins`` (V, 3), world frame, sees: within the sensor's range (up to
+        ``max_range`` where given) and vertical field of view, its line of sight through the
+        map crossing no surface (:func:`volexplore.kernels.queries.visible_targets`)."""
+        if self._view is None:
+            self.refresh()
+        v, s = self._view, self.sensor
+        slope = (s.height / 2.0) / s.fy if isinstance(s, PinholeCamera) else 0.0  # tan(vfov / 2)
+        far = float(s.max_range if max_range is None else min(max_range, s.max_range))
+        return visible_targets(np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3),
+                               np.ascontiguousarray(targets, dtype=np.float64).reshape(-1, 3),
+                               float(s.min_range), far, float(slope), v.key_origin, v.table, v.block_resolution,
+                               v.voxel_size, v.mean, v.state, self.tsdf.slice_height is not None)
 
     def known_free(self, points: np.ndarray, radius: float, body: np.ndarray | None = None) -> np.ndarray:
         """Whether the robot (a ball of ``radius``) may stand at each point (N, 3); see

@@ -1,6 +1,7 @@
 """Map queries: the collision check of robot positions (Sec. VI), the near-surface test
 of the coverage, the frontier voxels (Sec. V), the unknown voxels a view would see (the
-volumetric gain of the next-best-view baseline), and the voxel counts of the map's
+volumetric gain of the next-best-view baseline), the frontier voxels a viewpoint's
+look-around sees (the global layer's viewpoints), and the voxel counts of the map's
 statistics (Fig. 5)."""
 
 from __future__ import annotations
@@ -319,24 +320,56 @@ def _visible_unknown_one(v, kind, params, poses, min_range, max_range, key_origi
                 idx = lookup(key_origin, table, res, ix, iy, iz)
                 if idx >= 0 and state[idx] != UNKNOWN:
                     continue
-                # Line of sight: samples every half voxel; an occupied voxel on the way hides it.
-                dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-                steps = int(math.ceil(dist / (0.5 * vs)))
-                hidden = False
-                for k in range(1, steps):
-                    t = k / steps
-                    jx = int(round((ox + t * dx) / vs))
-                    jy = int(round((oy + t * dy) / vs))
-                    jz = iz if planar else int(round((oz + t * dz) / vs))
-                    if jx == ix and jy == iy and jz == iz:
-                        continue
-                    j = lookup(key_origin, table, res, jx, jy, jz)
-                    if j >= 0 and state[j] == TSDF and mean[j] <= 0.0:
-                        hidden = True
-                        break
-                if not hidden:
+                if not _hidden(ox, oy, oz, dx, dy, dz, ix, iy, iz, planar, key_origin, table, res, vs, mean, state):
                     count += 1
     return count * float(stride) ** (2 if planar else 3)
+
+
+@njit(cache=True, error_model="numpy")
+def _hidden(ox, oy, oz, dx, dy, dz, ix, iy, iz, planar, key_origin, table, res, vs, mean, state):
+    """Whether an occupied voxel (a TSDF voxel with mean <= 0, behind a surface) lies on the
+    line of sight from ``(ox, oy, oz)`` to the voxel ``(ix, iy, iz)`` at offset ``(dx, dy,
+    dz)``: samples every half voxel, the voxel itself left out (planar: in its layer)."""
+    dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+    steps = int(math.ceil(dist / (0.5 * vs)))
+    for k in range(1, steps):
+        t = k / steps
+        jx = int(round((ox + t * dx) / vs))
+        jy = int(round((oy + t * dy) / vs))
+        jz = iz if planar else int(round((oz + t * dz) / vs))
+        if jx == ix and jy == iy and jz == iz:
+            continue
+        j = lookup(key_origin, table, res, jx, jy, jz)
+        if j >= 0 and state[j] == TSDF and mean[j] <= 0.0:
+            return True
+    return False
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def visible_targets(origins, targets, min_range, max_range, slope, key_origin, table, res, vs, mean, state, planar):
+    """For each origin (V, 3), how many of the voxels whose centres are ``targets`` (T, 3) a
+    level turn in place there sees: at a horizontal distance in ``[min_range, max_range]``,
+    inside the vertical half field of view (``|dz| <= slope * distance``; planar: the slice,
+    no elevation) and with a line of sight that crosses no occupied voxel (:func:`_hidden`;
+    unknown voxels do not block it, the optimistic rule of NBVP and FUEL)."""
+    n = origins.shape[0]
+    out = np.zeros(n, dtype=np.int64)
+    for v in prange(n):
+        ox, oy, oz = origins[v, 0], origins[v, 1], origins[v, 2]
+        count = 0
+        for k in range(targets.shape[0]):
+            ix = int(round(targets[k, 0] / vs))
+            iy = int(round(targets[k, 1] / vs))
+            iz = int(round(targets[k, 2] / vs))
+            dx, dy = ix * vs - ox, iy * vs - oy
+            dz = 0.0 if planar else iz * vs - oz
+            h = math.sqrt(dx * dx + dy * dy)
+            if h < min_range or h > max_range or abs(dz) > slope * h:
+                continue
+            if not _hidden(ox, oy, oz, dx, dy, dz, ix, iy, iz, planar, key_origin, table, res, vs, mean, state):
+                count += 1
+        out[v] = count
+    return out
 
 
 @njit(cache=True, error_model="numpy")
