@@ -413,6 +413,31 @@ def test_the_map_statistics_kernel_matches_a_numpy_reference():
     assert prec.dtype == np.float32
 
 
+def test_the_exact_sum_is_fsum_bit_for_bit():
+    """``kernels.queries.exact_sum`` (the entropy total of ``GaussianTSDF.statistics``, eq. 20)
+    against ``math.fsum``, both correctly rounded: values over the whole exponent range,
+    cancellations, subnormals, the largest finite values, a million entropy terms, and
+    non-finite values (left to fsum)."""
+    import math
+
+    from volexplore.kernels.queries import exact_sum
+
+    rng = np.random.default_rng(5)
+    for trial in range(120):
+        n = int(rng.integers(1, 3000))
+        x = rng.standard_normal(n) * 10.0 ** rng.integers(-300, 300, n)
+        if trial % 3 == 0:
+            x = np.concatenate([x, -x[: n // 2]])  # cancellations
+        if trial % 4 == 0:
+            x = np.concatenate([x, [5e-324, -5e-324, 2.2250738585072014e-308, 1e308, -1e308, 0.0]])
+        assert exact_sum(x) == math.fsum(x), trial
+    terms = 0.5 * np.log(2.0 * math.pi * math.e / rng.uniform(1.0, 1e4, 1_000_000))
+    assert exact_sum(terms) == math.fsum(terms)
+    assert exact_sum(np.array([1e16, 1.0, -1e16])) == 1.0  # by hand (left to right in float64: 0.0)
+    assert exact_sum(np.zeros(0)) == 0.0
+    assert math.isnan(exact_sum(np.array([1.0, np.nan]))) and exact_sum(np.array([1.0, np.inf])) == math.inf
+
+
 def test_the_voxel_selection_kernel_matches_a_numpy_reference():
     """``kernels.queries.select_voxels`` (behind ``GaussianTSDF.voxels``): the voxel indices and
     flat buffer indices of the voxels in a state (or seen at all), block by block in the given

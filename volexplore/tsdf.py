@@ -34,7 +34,7 @@ import open3d as o3d
 
 from .kernels import integration as K
 from .kernels import voxels
-from .kernels.queries import frontier_keys, seen_and_precisions, select_voxels
+from .kernels.queries import exact_sum, frontier_keys, seen_and_precisions, select_voxels
 from .config import Config
 from .errors import ConfigError, InputError, MapFileError, check_number
 from .se3 import check_pose
@@ -518,9 +518,10 @@ class GaussianTSDF:
         seen, prec = seen_and_precisions(buf, self.block_resolution ** 3, state_buf, prec_buf)
         prec = prec.astype(np.float64)
         # Differential entropy sum_i 1/2 log(2 pi e sigma_i^2) over the TSDF cells (eq. 20).
-        # fsum is exactly rounded, so the total does not depend on the order of the blocks
-        # (Open3D's hash map hands them out in an order that may differ between runs).
-        entropy = math.fsum(0.5 * np.log(2.0 * math.pi * math.e / prec))
+        # The sum is exactly rounded (math.fsum's, bit for bit), so the total does not depend on
+        # the order of the blocks (Open3D's hash map hands them out in an order that may differ
+        # between runs).
+        entropy = exact_sum(0.5 * np.log(2.0 * math.pi * math.e / prec))
         n_tsdf = int(prec.size)
         return MapStatistics(tsdf_cells=n_tsdf, seen_cells=int(seen),
                              entropy=entropy, average_entropy=entropy / n_tsdf if n_tsdf else math.nan)

@@ -1,8 +1,8 @@
 """Map queries: the collision check of robot positions (Sec. VI), the near-surface test
 of the coverage, the frontier voxels (Sec. V), the unknown voxels a view would see (the
 volumetric gain of the next-best-view baseline), the frontier voxels a viewpoint's
-look-around sees (the global layer's viewpoints), and the voxel counts of the map's
-statistics (Fig. 5)."""
+look-around sees (the global layer's viewpoints), and the voxel counts and the exact
+entropy sum of the map's statistics (Fig. 5)."""
 
 from __future__ import annotations
 
@@ -427,3 +427,50 @@ def select_voxels(keys, slots, res, state, which):
                 flat[n] = base + k
                 n += 1
     return idx, flat
+
+
+#: The exact sum's bins (:func:`exact_sum`): a float64 is ``m * 2^(k + _SUM_EXP_LO)`` with an
+#: integer ``|m| < 2^53`` and ``k`` in ``[0, 2098)`` (subnormals included), plus room for carries.
+_SUM_EXP_LO = -1126
+_SUM_BINS = 2098 + 64
+_SUM_ADDS = 1000  # additions of |m| < 2^53 a bin takes before its carry (int64 holds 2^63)
+
+
+@njit(cache=True, error_model="numpy")
+def exact_sum_bins(x):
+    """The finite float64 values ``x`` summed without rounding, as integer bins: the sum is
+    ``sum_k bins[k] * 2^(k + _SUM_EXP_LO)``.  Each value's integer mantissa goes to the bin of
+    its exponent; a bin that has taken ``_SUM_ADDS`` of them carries its bits above 2^32
+    into the bin 32 above (one addition there)."""
+    bins = np.zeros(_SUM_BINS, dtype=np.int64)
+    adds = np.zeros(_SUM_BINS, dtype=np.int64)
+    for v in x:
+        if v == 0.0:
+            continue
+        m, e = math.frexp(v)  # v = m 2^e, 0.5 <= |m| < 1
+        k = e - 53 - _SUM_EXP_LO
+        bins[k] += np.int64(m * 9007199254740992.0)  # m 2^53, exact
+        adds[k] += 1
+        while adds[k] >= _SUM_ADDS:
+            hi = bins[k] >> 32
+            bins[k] -= hi << 32
+            adds[k] = 0
+            k += 32
+            bins[k] += hi
+            adds[k] += 1
+    return bins
+
+
+def exact_sum(x: np.ndarray) -> float:
+    """``math.fsum(x)``, the correctly rounded sum of float64 values, from
+    :func:`exact_sum_bins` (6.5x faster on a million values, README "Planning speed"): the bins' integer total
+    divided by a power of two is correctly rounded too (Python's integer true division), so
+    the result is fsum's, bit for bit.  Non-finite values go to fsum itself."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    if not np.isfinite(x).all():
+        return math.fsum(x)
+    bins = exact_sum_bins(x)
+    total = 0
+    for k in np.flatnonzero(bins):
+        total += int(bins[k]) << int(k)
+    return total / (1 << -_SUM_EXP_LO)
