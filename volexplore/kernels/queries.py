@@ -463,9 +463,10 @@ def exact_sum_bins(x):
 
 def exact_sum(x: np.ndarray) -> float:
     """``math.fsum(x)``, the correctly rounded sum of float64 values, from
-    :func:`exact_sum_bins` (6.5x faster on a million values, README "Planning speed"): the bins' integer total
-    divided by a power of two is correctly rounded too (Python's integer true division), so
-    the result is fsum's, bit for bit.  Non-finite values go to fsum itself."""
+    :func:`exact_sum_bins` (15x faster on the office map's 0.7 million terms, README
+    "Planning speed"): the bins' integer total divided by a power of two is correctly
+    rounded too (Python's integer true division), so the result is fsum's, bit for bit.
+    Non-finite values go to fsum itself."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     if not np.isfinite(x).all():
         return math.fsum(x)
