@@ -10,12 +10,13 @@ information that never comes (the agent sees the map stop growing,
 frontier voxels (unseen voxels next to seen free space) are clustered, each cluster's
 viewpoints are the known-free cells from which a look-around sees part of it
 (:meth:`WavefrontGrid.sight`; with ``frontier.ray_cast_viewpoints``, those from which a ray
-cast through the map sees enough of it, :meth:`FrontierPlanner._seeing`), and the robot drives to the cluster nearest by path length
-over known free space (a breadth-first wavefront), or to the first of the shortest tour
-through all of them (``frontier.order = "tour"``, after FUEL: :func:`open_tour`; the 2D
-default, the nearest the 3D one, :data:`volexplore.config.MODE_DEFAULTS`); a
-cluster that stays after the robot stood at its viewpoints, or that no drive reaches, is
-given up on after ``max_tries``.  When no cluster is left, exploration is over.
+cast through the map sees enough of it, :meth:`FrontierPlanner._seeing`), and the robot
+drives to the cluster nearest by path length over known free space (a breadth-first
+wavefront), or to the first of the shortest tour through all of them (``frontier.order =
+"tour"``, after FUEL: :func:`open_tour`; the 2D default, the nearest the 3D one,
+:data:`volexplore.config.MODE_DEFAULTS`); a cluster that stays after the robot stood at its
+viewpoints, or that no drive reaches, is given up on after ``max_tries``.  When no cluster is
+left, exploration is over.
 
 The same machinery, driving on its own, is the ``frontier`` baseline (Yamauchi 1997):
 :class:`FrontierPlanner` is both.
@@ -377,7 +378,7 @@ class FrontierPlanner:
             step = self._drive(root, cell, frontiers, cells, labels, t_start)
         if step is not None:
             return step
-        if not self._candidates(frontiers, cells, labels):  # tries used the last ones up, or small ones reveal too little
+        if not self._candidates(frontiers, cells, labels):  # tries used them up (or small ones reveal too little)
             return self._stop(root, "no frontier cluster left", t_start)
         return self._stop(root, "no reachable frontier cluster left", t_start)
 
