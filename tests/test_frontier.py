@@ -440,3 +440,61 @@ def test_a_cluster_that_no_viewpoint_sees_is_given_up_on_at_once():
     origins = grid.centres(np.argwhere(seeing))
     origins[:, 2] = 0.5
     assert (pred.visible_targets(origins, voxels) >= config.frontier_planner.min_cluster).all()
+
+
+def test_the_progress_term_lets_the_tree_drive_towards_the_global_goal():
+    """``frontier.progress_weight``: where the global layer's step is a drive towards a
+    cluster, the tree plans with a bonus of the weight times each node's progress towards it
+    (m along the wavefront), and its step is taken where its best node is nearer the goal than
+    the robot; else (or with the weight 0, the default) the drive's step.  Stand-ins for the
+    tree and the global layer; the global layer gets the motion because the tree finds at
+    most INFOMIN."""
+    import dataclasses
+
+    from volexplore.agent import Agent
+    from volexplore.planner import Plan
+    from volexplore.sensors import build_sensor
+
+    def plan_with(step, value, end_x=0.0):
+        end = np.eye(4)
+        end[0, 3] = end_x
+        path = np.stack([np.eye(4), end])
+        return Plan(step, value, path, path, np.array([-1, 0]), np.zeros(2), 3, 0, 0.0, 0.0, 2, np.array([-1, 0]))
+
+    class GlobalLayer:  # drives towards x = 5 m: progress is how much a pose's x exceeds the root's
+        tries, goal = np.zeros(4, dtype=np.int64), None
+        drive_distance = np.zeros(1)
+
+        def plan(self, T):
+            return plan_with("drive", 10.0)
+
+        def progress(self, poses):
+            return poses[:, 0, 3] - poses[0, 0, 3]
+
+        def interrupt(self):
+            pass
+
+    def decide(weight, tree_end_x):
+        config = Config().for_mode(planar=False)
+        config = dataclasses.replace(config, frontier=dataclasses.replace(config.frontier, progress_weight=weight))
+        agent = Agent(config, build_sensor(config.sensor, planar=False), (np.zeros(3), np.full(3, 10.0)),
+                      planar=False)
+        bonuses = []
+
+        def plan(T, bonus=None):
+            if bonus is None:
+                return plan_with("tree", 0.0)  # at most INFOMIN: the global layer is asked
+            bonuses.append(bonus(np.stack([np.eye(4), plan_with(None, 0.0, 2.0).best_path[1]])))
+            return plan_with("guided", 5.0, tree_end_x)
+
+        agent.planner.plan = plan
+        agent.global_goals = GlobalLayer()
+        decision = agent.next_motion(np.eye(4))
+        return decision.primitive, decision.towards_frontier, bonuses
+
+    assert decide(0.0, 1.0) == ("drive", True, [])  # off: the drive alone, the tree not asked again
+    step, towards, bonuses = decide(100.0, 1.0)
+    assert (step, towards) == ("guided", True)
+    assert np.allclose(bonuses[0], [0.0, 200.0])  # the weight times 2 m of progress
+    assert decide(100.0, -0.5)[0] == "drive"  # the tree's best node is farther: the drive's step
+    assert decide(100.0, 0.0)[0] == "drive"  # no nearer

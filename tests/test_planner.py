@@ -498,3 +498,27 @@ def test_the_planner_is_chosen_by_its_kind():
     bogus.planner.kind = "rrt"  # past the config's own check
     with pytest.raises(ConfigError, match="planner.kind must be one of mi_tree"):
         build_planner(bogus, predictor, primitives, planar=False)
+
+
+def test_a_bonus_chooses_the_node_of_the_best_information_plus_bonus():
+    """``TreePlanner.plan(T, bonus=...)`` (the global layer's progress term,
+    ``frontier.progress_weight``): the best node maximises its path information (eq. 22) plus
+    its bonus over the exhaustive tree (branch-and-bound is off, its bound knows no bonus);
+    ``best_value`` stays the chosen path's information.  A bonus of zero chooses as the plain
+    plan does; one that dwarfs the information chooses the node it favours."""
+    ex = explorer_after(1, 4)
+    pose = ex.T_world_body
+    planner = TreePlanner(PlannerConfig(), ex.agent.planner.primitives, ex.agent.predictor, T_BODY_CAMERA, 0.2,
+                          planar=True)
+    plain = planner.plan(pose)
+    zero = planner.plan(pose, bonus=lambda poses: np.zeros(len(poses)))
+    assert zero.first_step == plain.first_step and zero.best_value == plain.best_value
+    assert not np.isnan(zero.values).any()  # every node evaluated
+    away = pose[:3, 0]  # the body's heading: reward standing far behind it
+    bonus = lambda poses: -1e9 * ((poses[:, :3, 3] - pose[:3, 3]) @ away)  # noqa: E731
+    pushed = planner.plan(pose, bonus=bonus)
+    total = pushed.values + bonus(pushed.node_poses)
+    best = int(np.argmax(total[1:])) + 1
+    assert np.allclose(pushed.best_path[-1], pushed.node_poses[best])
+    assert pushed.best_value == pushed.values[best]
+    assert (pushed.best_path[-1, :3, 3] - pose[:3, 3]) @ away < 0  # it backs away

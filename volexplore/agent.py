@@ -131,6 +131,9 @@ class Agent:
             # information value (it is not the tree's).
             held = self._global_step(T_world_body, stalled=True)
             if held.first_step is not None:
+                guided = self._guided(T_world_body)
+                if guided is not None:
+                    return Decision(guided.first_step, guided, towards_frontier=True, goal=self.global_goals.goal)
                 return Decision(held.first_step, dataclasses.replace(held, best_value=math.nan),
                                 towards_frontier=True, goal=self.global_goals.goal)
         # The local layer: the paper's tree (Algorithm 1, lines 1-21).
@@ -151,6 +154,9 @@ class Agent:
         goal = held if held is not None else self._global_step(T_world_body, stalled)
         if goal.first_step is not None:
             self._unreachable_for = 0
+            guided = self._guided(T_world_body)
+            if guided is not None:
+                return Decision(guided.first_step, guided, towards_frontier=True, goal=self.global_goals.goal)
             return Decision(goal.first_step, plan, towards_frontier=True, goal=self.global_goals.goal)
         if goal.stop_reason == "no frontier cluster left":
             return Decision(None, plan, stop_reason="no frontier cluster left")  # explored
@@ -173,6 +179,20 @@ class Agent:
         if goal.first_step is None or int(self.global_goals.tries.sum()) != tries:
             self._held_at = None  # the visit ended (or none began): the tree may choose again
         return goal
+
+    def _guided(self, T_world_body: np.ndarray) -> Plan | None:
+        """The tree's plan with the progress term (``frontier.progress_weight``): each node's
+        value gains the weight times how much nearer the global layer's drive target it stands
+        (m along the wavefront), where the global layer's step is a drive; the plan where its
+        best node is nearer than the robot, else None (the drive's step stands)."""
+        weight = self.config.frontier.progress_weight
+        if not weight or self.global_goals.drive_distance is None:
+            return None
+        progress = self.global_goals.progress
+        plan = self.planner.plan(T_world_body, bonus=lambda poses: weight * progress(poses))
+        if plan.first_step is None or not progress(plan.best_path[[0, -1]])[1] > 0.0:
+            return None
+        return plan
 
     def can_move(self, T_world_body: np.ndarray) -> bool:
         """Whether some primitive that moves the robot is admissible from ``T_world_body``."""

@@ -241,8 +241,15 @@ class FrontierConfig:
     #: no surface on the way; FUEL's viewpoint test), not its sight footprint alone, and a
     #: cluster that no known-free cell sees is given up on at once; default: see MODE_DEFAULTS
     ray_cast_viewpoints: bool | None = None
+    #: nats per metre: while the global layer drives towards a cluster, the tree plans anyway
+    #: and each node's value gains this much per metre it stands nearer the cluster's
+    #: viewpoints along the wavefront than the robot; the tree's step is taken where its best
+    #: node is nearer (information on the way), else the drive's; 0: off (the drive alone)
+    progress_weight: float = 0.0
 
     def __post_init__(self) -> None:
+        if not self.progress_weight >= 0:
+            raise ConfigError(f"frontier.progress_weight must be >= 0, got {self.progress_weight!r}")
         if self.stall_steps < 1:
             raise ConfigError(f"frontier.stall_steps must be >= 1, got {self.stall_steps}")
         if not self.stall_gain >= 0:

@@ -327,6 +327,9 @@ class FrontierPlanner:
         #: the last replan's goal: the target cluster's frontier cells and its viewpoints
         #: (the cells a look-around sees it from), for the recording
         self.goal = GoalView.empty()
+        #: the last replan's wavefront distance to its target's viewpoints (cells), where that
+        #: replan's step is a drive towards them; None otherwise (a turn, a way out, no step)
+        self.drive_distance: np.ndarray | None = None
         # where the robot stood at its last drive replans (world from body): a drive that
         # keeps it within two cells of where it was ``progress_steps`` replans ago is hemmed
         # in (it cannot get out), one that brings it back to two of the poses of its last
@@ -340,6 +343,7 @@ class FrontierPlanner:
         t_start = time.perf_counter()
         root = np.asarray(T_world_body, dtype=np.float64)
         self.predictor.refresh()
+        self.drive_distance = None
         if self._last_position is None:
             self._last_position = root[:3, 3].copy()
             self.driven[tuple(self.grid.cells(root[:3, 3])[0])] = True
@@ -508,8 +512,18 @@ class FrontierPlanner:
             path = branch(here.parent, best)
             step = self.primitives[here.prim[path[0]]]
             self._show(mask, goal)
+            self.drive_distance = dist
             return self._plan(here.node_poses, here.parent, here.prim, best, step, float(size), here.t_start), True
         return None, int(self.tries.sum()) > tries
+
+    def progress(self, node_poses: np.ndarray) -> np.ndarray | None:
+        """How much nearer (m, along the wavefront) each of ``node_poses`` (N, 4, 4, world from
+        body; the root first) stands to the last drive's target than the root does, -inf
+        where the wavefront does not reach it; None where the last replan was no drive."""
+        if self.drive_distance is None:
+            return None
+        d = self.drive_distance[tuple(self.grid.cells(node_poses[:, :3, 3]).T)] * self.grid.cell
+        return np.where(np.isfinite(d), d[0] - d, -np.inf)
 
     def _closer(self, node_poses: np.ndarray, node: int, dist: np.ndarray) -> bool:
         """Whether ``node`` is nearer the goal along ``dist`` than the root."""

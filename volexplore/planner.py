@@ -216,8 +216,12 @@ class TreePlanner:
         self._measured = MeasurementBuffer()  # a plan's predicted measurements (reused)
 
     # -------------------------------------------------------------- planning
-    def plan(self, T_world_body: np.ndarray) -> Plan:
-        """One planning step from the current body pose (Algorithm 1)."""
+    def plan(self, T_world_body: np.ndarray, bonus=None) -> Plan:
+        """One planning step from the current body pose (Algorithm 1).  ``bonus``: a function
+        of the tree's node poses (N, 4, 4) giving each node a value (nats) added to its path
+        information when the best node is chosen (the global layer's progress term); with it,
+        branch-and-bound is off (its bound knows nothing of the bonus) and ``best_value`` stays
+        the best path's information."""
         c = self.config
         t_start = time.perf_counter()
         self.predictor.refresh()
@@ -267,7 +271,11 @@ class TreePlanner:
                     gain.append(views.gain)
                     sorted_parts.append(None)  # sorted by key when a later level needs it
             t0 = time.perf_counter()
-            values, best, visited = self._evaluate(parent, level, offsets, measured, gain, built)
+            values, best, visited = self._evaluate(parent, level, offsets, measured, gain, built,
+                                                   bonus is None and c.branch_and_bound)
+            if bonus is not None and len(poses) > 1:
+                total = values + bonus(np.stack(poses))
+                best = int(np.argmax(total[1:])) + 1 if np.isfinite(total[1:]).any() else 0
             stages["values"] += time.perf_counter() - t0
             best_value = float(values[best]) if best > 0 else 0.0
             if best_value > self.info_min or horizon >= c.max_horizon or not len(open_nodes) \
@@ -298,7 +306,7 @@ class TreePlanner:
         return PathPrecision(np.concatenate([p[0] for p in sorted_parts]),
                              np.concatenate([p[1] for p in sorted_parts]), np.concatenate(offsets), earlier)
 
-    def _evaluate(self, parent, level, offsets, measured, gain, max_level):
+    def _evaluate(self, parent, level, offsets, measured, gain, max_level, branch_and_bound):
         n = len(parent)
         parent_a = np.asarray(parent, dtype=np.int64)
         first_child = np.full(n, -1, dtype=np.int64)
@@ -311,5 +319,5 @@ class TreePlanner:
         n = measured.size
         return tree_values(parent_a, first_child, next_sibling, np.asarray(level, dtype=np.int64), off,
                            measured.keys[:n], measured.prior_var[:n], measured.meas_precision[:n],
-                           np.concatenate(gain), max_level, self.config.branch_and_bound,
+                           np.concatenate(gain), max_level, branch_and_bound,
                            self.predictor.tsdf.block_resolution)
