@@ -291,6 +291,20 @@ def test_the_goal_order_defaults_to_the_tour_in_2d_and_the_nearest_cluster_in_3d
     assert goals.ray_cast_viewpoints is False
 
 
+def _agent_3d(**frontier):
+    """A 3D agent of the library's defaults with ``frontier`` settings over them, in a 10 m box
+    (for stand-ins of its tree and global layer): (config, agent)."""
+    import dataclasses
+
+    from volexplore.agent import Agent
+    from volexplore.sensors import build_sensor
+
+    config = Config().for_mode(planar=False)
+    config = dataclasses.replace(config, frontier=dataclasses.replace(config.frontier, **frontier))
+    return config, Agent(config, build_sensor(config.sensor, planar=False), (np.zeros(3), np.full(3, 10.0)),
+                         planar=False)
+
+
 def test_a_stall_holds_the_global_layer_until_its_visit_ends():
     """``frontier.hold_visit`` (the 3D default): a stall hands the global layer the motion,
     and its own drive makes the map grow again; the hand-over holds until the global layer
@@ -299,12 +313,9 @@ def test_a_stall_holds_the_global_layer_until_its_visit_ends():
     1-29 steps each between steps 107 and 406).  While the global layer holds the motion the
     tree is not asked (its plan would be discarded).  The tree and the global layer are
     stand-ins here."""
-    import dataclasses
     import math
 
-    from volexplore.agent import Agent
     from volexplore.planner import Plan
-    from volexplore.sensors import build_sensor
 
     def plan_with(step, value):
         return Plan(step, value, np.eye(4)[None], np.eye(4)[None], np.array([-1]), np.zeros(1), 3, 0, 0.0, 0.0, 1,
@@ -324,10 +335,7 @@ def test_a_stall_holds_the_global_layer_until_its_visit_ends():
             pass
 
     def run(hold, growth):
-        config = Config().for_mode(planar=False)
-        config = dataclasses.replace(config, frontier=dataclasses.replace(config.frontier, hold_visit=hold))
-        agent = Agent(config, build_sensor(config.sensor, planar=False), (np.zeros(3), np.full(3, 10.0)),
-                      planar=False)
+        config, agent = _agent_3d(hold_visit=hold)
         asked = []  # the steps at which the tree was asked for a plan
         agent.planner.plan = lambda T: asked.append(len(chosen)) or plan_with("tree", 1e4)  # never "little"
         agent.global_goals = GlobalLayer(ends_at={4})
@@ -449,11 +457,7 @@ def test_the_progress_term_lets_the_tree_drive_towards_the_global_goal():
     the robot; else (or with the weight 0, the default) the drive's step.  Stand-ins for the
     tree and the global layer; the global layer gets the motion because the tree finds at
     most INFOMIN."""
-    import dataclasses
-
-    from volexplore.agent import Agent
     from volexplore.planner import Plan
-    from volexplore.sensors import build_sensor
 
     def plan_with(step, value, end_x=0.0):
         end = np.eye(4)
@@ -475,10 +479,7 @@ def test_the_progress_term_lets_the_tree_drive_towards_the_global_goal():
             pass
 
     def decide(weight, tree_end_x):
-        config = Config().for_mode(planar=False)
-        config = dataclasses.replace(config, frontier=dataclasses.replace(config.frontier, progress_weight=weight))
-        agent = Agent(config, build_sensor(config.sensor, planar=False), (np.zeros(3), np.full(3, 10.0)),
-                      planar=False)
+        _, agent = _agent_3d(progress_weight=weight)
         bonuses = []
 
         def plan(T, bonus=None):
