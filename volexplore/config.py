@@ -69,8 +69,9 @@ MODE_DEFAULTS = {
     "frontier.hold_visit": {"2d": False, "3d": True},
     # The global layer's viewpoints tested by a ray cast through the map: office seeds 0-2 end by
     # themselves at 567-616 steps with 99.9-100 % completeness; in 2D the circles took 192 steps
-    # on average against 171 without it (hallway 295 against 307), so 2D keeps the sight
-    # footprint alone (README, "Global exploration").
+    # on average against 171 without it (hallway 295 against 307; Intel seeds 0-1 83.4 and
+    # 98.0 % against 97.6 and 96.3 %), so 2D keeps the sight footprint alone (README, "Global
+    # exploration").
     "frontier.ray_cast_viewpoints": {"2d": False, "3d": True},
 }
 
