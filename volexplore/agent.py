@@ -131,11 +131,7 @@ class Agent:
             # information value (it is not the tree's).
             held = self._global_step(T_world_body, stalled=True)
             if held.first_step is not None:
-                guided = self._guided(T_world_body)
-                if guided is not None:
-                    return Decision(guided.first_step, guided, towards_frontier=True, goal=self.global_goals.goal)
-                return Decision(held.first_step, dataclasses.replace(held, best_value=math.nan),
-                                towards_frontier=True, goal=self.global_goals.goal)
+                return self._towards_goal(T_world_body, held, dataclasses.replace(held, best_value=math.nan))
         # The local layer: the paper's tree (Algorithm 1, lines 1-21).
         plan = self.planner.plan(T_world_body)
         if plan.first_step is None:
@@ -154,10 +150,7 @@ class Agent:
         goal = held if held is not None else self._global_step(T_world_body, stalled)
         if goal.first_step is not None:
             self._unreachable_for = 0
-            guided = self._guided(T_world_body)
-            if guided is not None:
-                return Decision(guided.first_step, guided, towards_frontier=True, goal=self.global_goals.goal)
-            return Decision(goal.first_step, plan, towards_frontier=True, goal=self.global_goals.goal)
+            return self._towards_goal(T_world_body, goal, plan)
         if goal.stop_reason == "no frontier cluster left":
             return Decision(None, plan, stop_reason="no frontier cluster left")  # explored
         # No cluster reachable now: the tree's step, for as long as the map still grows.
@@ -179,6 +172,15 @@ class Agent:
         if goal.first_step is None or int(self.global_goals.tries.sum()) != tries:
             self._held_at = None  # the visit ended (or none began): the tree may choose again
         return goal
+
+    def _towards_goal(self, T_world_body: np.ndarray, step: Plan, recorded: Plan) -> Decision:
+        """The step towards the global layer's goal: the tree's under the progress term where
+        its best node gets nearer (:meth:`_guided`), else the first step of the global layer's
+        ``step``, with ``recorded`` as the step's plan."""
+        guided = self._guided(T_world_body)
+        if guided is not None:
+            step = recorded = guided
+        return Decision(step.first_step, recorded, towards_frontier=True, goal=self.global_goals.goal)
 
     def _guided(self, T_world_body: np.ndarray) -> Plan | None:
         """The tree's plan with the progress term (``frontier.progress_weight``): each node's
