@@ -44,6 +44,7 @@ def test_every_configured_kind_is_registered():
     ({"frontier": {"order": "shortest"}}, "frontier.order must be one of nearest, tour, got 'shortest'"),
     ({"frontier": {"stall_steps": 0}}, "frontier.stall_steps must be >= 1"),
     ({"frontier": {"unreachable_steps": 0}}, "frontier.unreachable_steps must be >= 1"),
+    ({"frontier": {"standstill_steps": 0}}, "frontier.standstill_steps must be >= 1"),
 ])
 def test_config_errors_name_the_key(table, message):
     with pytest.raises(ConfigError) as err:

@@ -185,16 +185,16 @@ def test_ways_closed_by_stalled_drives_reopen_when_nothing_is_reachable():
     assert goals.reopened == 1 and not goals._closed.any()
 
 
-def test_the_run_ends_when_no_cluster_is_reachable_and_the_map_stops_growing():
-    """A run never spends its budget on tree steps that add nothing: clusters are left but
-    none is reachable, and the map has stopped growing, for ``frontier.unreachable_steps``
-    steps in a row: the agent stops and says why."""
+def _agent_with_no_reachable_cluster(**frontier):
+    """A 2D agent (``frontier`` settings over the defaults) whose tree promises plenty and
+    steps by a turn in place, whose global layer finds clusters but none reachable, and
+    whose map has stopped growing: (agent, its pose, the turn)."""
     from dataclasses import replace
 
     from volexplore.agent import Agent
     from volexplore.config import config_from_dict
 
-    config = config_from_dict({"frontier": {"unreachable_steps": 3}}).for_mode(planar=True)
+    config = config_from_dict({"frontier": frontier}).for_mode(planar=True)
     row = vx.RowSensor(121, 120.0, min_range=0.1, max_range=2.0)
     bounds = (np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 1.0]))
     agent = Agent(config, row, bounds, planar=True, slice_height=0.5)
@@ -208,12 +208,50 @@ def test_the_run_ends_when_no_cluster_is_reachable_and_the_map_stops_growing():
     agent.planner.plan = lambda pose: tree_step
     agent.global_goals.plan = lambda pose: unreachable
     agent.seen_cells = [1000] * 20  # the map has stopped growing
+    return agent, T, turn
+
+
+def test_the_run_ends_when_no_cluster_is_reachable_and_the_map_stops_growing():
+    """A run never spends its budget on tree steps that add nothing: clusters are left but
+    none is reachable, and the map has stopped growing, for ``frontier.unreachable_steps``
+    steps in a row: the agent stops and says why."""
+    agent, T, turn = _agent_with_no_reachable_cluster(unreachable_steps=3)
     decisions = [agent.next_motion(T) for _ in range(3)]
     assert [d.primitive for d in decisions[:2]] == [turn, turn]  # the tree's step meanwhile
     assert decisions[2].primitive is None
     assert decisions[2].stop_reason == ("no reachable frontier cluster left, and the map did not grow in 3 steps")
     agent.seen_cells.append(2000)  # the map grows again: the count starts over
     assert agent.next_motion(T).primitive is turn
+
+
+def test_the_run_ends_when_the_robot_stands_still_with_no_cluster_reachable():
+    """``frontier.standstill_steps``: clusters are left but none is reachable, the map has
+    stopped growing, and the tree's steps only turn the robot in place (the Intel map, seed
+    0, with the ray-cast viewpoints before their fallback: left and right from step 1690 to
+    the budget's end).  After that many steps in a row the agent stops and says why; while
+    the robot still moves, or the map grows, the tree's steps go on (the count starts over)."""
+    from volexplore.config import config_from_dict
+
+    agent, T, turn = _agent_with_no_reachable_cluster(standstill_steps=3)
+    assert agent.config.frontier.unreachable_steps is None  # the library's default: off
+    # The robot moves on each step (a new position each time): the tree's steps go on.
+    moving = [agent.next_motion(pose_from_xyz_yaw(0.1 * k, 0.0, 0.5, 0.0)).primitive for k in range(6)]
+    assert moving == [turn] * 6
+    # It stands still (turns in place only): the third such step in a row ends the run.
+    still = [agent.next_motion(pose_from_xyz_yaw(0.0, 0.0, 0.5, 0.4 * k)) for k in range(3)]
+    assert [d.primitive for d in still[:2]] == [turn, turn]
+    assert still[2].primitive is None
+    assert still[2].stop_reason == ("the robot stood still for 3 steps with no reachable frontier cluster, "
+                                    "and the map did not grow")
+    agent.seen_cells.append(2000)  # the map grows again: the count starts over
+    assert agent.next_motion(T).primitive is turn
+    agent.seen_cells.extend([2000] * 20)
+    assert [agent.next_motion(T).primitive for _ in range(2)] == [turn, turn]
+    assert agent.next_motion(T).primitive is None
+    # Off (None): the turns go on.
+    agent.config = config_from_dict({"frontier": {"standstill_steps": None}}).for_mode(planar=True)
+    assert [agent.next_motion(T).primitive for _ in range(5)] == [turn] * 5
+    assert config_from_dict({}).frontier.standstill_steps == 100  # the library's default
 
 
 def test_a_small_cluster_is_a_goal_only_where_its_look_around_reveals_enough():
@@ -366,6 +404,28 @@ def _walled_map(slice_height=0.5):
     return slice_map(0.6, slice_height, [0.5] if slice_height is not None else np.arange(5, 12) * 0.05)
 
 
+def _walled_layer(tsdf):
+    """The global layer with the ray-cast viewpoint test over ``tsdf`` (2D, a 16-ray row
+    sensor), and one replan of it from (-0.3, 0) m facing +x with no tree (the wavefront over
+    the known-free cell centres): (config, predictor, primitives, global layer, replan)."""
+    from volexplore.config import config_from_dict
+    from volexplore.frontier import Replan
+
+    bounds = (np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 1.0]))
+    config = config_from_dict({"frontier": {"ray_cast_viewpoints": True}})
+    pred = MeasurementPredictor(tsdf, vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
+    prims = differential_drive_primitives([0.0, 0.5], [-0.8, 0.0, 0.8], 1.0)
+    goals = build_global_goals(config, pred, prims, planar=True)
+    robot = pose_from_xyz_yaw(-0.3, 0.0, 0.5, 0.0)
+    free = goals.grid.free_centres(robot)
+    start = np.zeros(goals.grid.shape, dtype=bool)
+    cell = goals.grid.cells(robot[:3, 3])[0]
+    start[tuple(cell)] = True
+    here = Replan(robot, robot[None], np.array([-1]), np.array([-1]), free, free, wavefront(free, start), cell,
+                  start, start, 0.0)
+    return config, pred, prims, goals, here
+
+
 def test_a_viewpoint_sees_the_voxels_in_range_and_view_that_no_surface_hides():
     """``MeasurementPredictor.visible_targets`` (the global layer's viewpoint test): a level
     turn in place at the origin sees a voxel at a horizontal distance within the sensor's
@@ -403,21 +463,9 @@ def test_a_cluster_that_no_viewpoint_sees_is_given_up_on_at_once():
     of the wall are its goal.  Unseen voxels beyond the free disc's rim in -x are seen from
     the cells beside them: their goal is those cells."""
     from volexplore.config import config_from_dict
-    from volexplore.frontier import Replan
 
-    bounds = (np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 1.0]))
-    config = config_from_dict({"frontier": {"ray_cast_viewpoints": True}})
-    pred = MeasurementPredictor(_walled_map(), vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
-    prims = differential_drive_primitives([0.0, 0.5], [-0.8, 0.0, 0.8], 1.0)
-    goals = build_global_goals(config, pred, prims, planar=True)
-    robot = pose_from_xyz_yaw(-0.3, 0.0, 0.5, 0.0)
-    grid = goals.grid
-    free = grid.free_centres(robot)
-    start = np.zeros(grid.shape, dtype=bool)
-    cell = grid.cells(robot[:3, 3])[0]
-    start[tuple(cell)] = True
-    from_robot = wavefront(free, start)
-    here = Replan(robot, robot[None], np.array([-1]), np.array([-1]), free, free, from_robot, cell, start, start, 0.0)
+    config, pred, prims, goals, here = _walled_layer(_walled_map())
+    grid, free, from_robot = goals.grid, here.free, here.from_robot
 
     def cluster(points):
         voxels = np.array(points, dtype=np.float64)
@@ -448,6 +496,34 @@ def test_a_cluster_that_no_viewpoint_sees_is_given_up_on_at_once():
     origins = grid.centres(np.argwhere(seeing))
     origins[:, 2] = 0.5
     assert (pred.visible_targets(origins, voxels) >= config.frontier_planner.min_cluster).all()
+
+
+def test_a_cluster_seen_only_from_where_the_robot_cannot_reach_keeps_its_reachable_cells():
+    """``frontier.ray_cast_viewpoints``: the unseen voxels just behind the wall are seen from
+    a patch of known free space beyond it (an island the wavefront cannot reach from the
+    robot), and from no cell in front of it.  The cluster is neither given up on nor left
+    unranked for ever (the Intel map, seed 0: 25 such clusters, none of them ever tried, left
+    the robot turning in place from step 1690 to the end): its goal is the reachable cells of
+    its sight footprint, as without the test, and the drive heads for them."""
+    tsdf = _walled_map()
+    tsdf.mark_free(np.array([[0.85, 0.0, 0.5]]), 0.35)  # the island: x from 0.5 m on
+    config, pred, prims, goals, here = _walled_layer(tsdf)
+    grid, free, from_robot = goals.grid, here.free, here.from_robot
+    voxels = np.array([[0.45, y * 0.05, 0.5] for y in range(-10, 11)])
+    cells = grid.cells(voxels)
+    mask = np.zeros(grid.shape, dtype=bool)
+    mask[tuple(cells.T)] = True
+    footprint = grid.within(mask, goals._sight) & free
+    reachable = footprint & np.isfinite(from_robot)
+    island = footprint & ~np.isfinite(from_robot)
+    assert reachable.any() and island.any()
+    need = config.frontier_planner.min_cluster
+    assert (goals._sees(np.argwhere(island), voxels, here) >= need).any()  # seen from the island ...
+    assert (goals._sees(np.argwhere(reachable), voxels, here) < need).all()  # ... and from no reachable cell
+    goal = goals._seeing(footprint, voxels, here)
+    assert goal is not None and np.array_equal(goal, reachable)
+    plan, tried = goals._visit_nearest([(cells, voxels)], here)
+    assert tried and goals.given_up == [] and goals.tries[tuple(cells.T)].max() == 1  # headed for (no tree: a try)
 
 
 def test_the_progress_term_lets_the_tree_drive_towards_the_global_goal():

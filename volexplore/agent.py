@@ -24,6 +24,10 @@ from .sensors import Sensor
 from .tsdf import MapStatistics, build_tsdf
 
 
+#: m: the robot stands still where it keeps its position within this (turns in place only)
+_STILL = 1e-3
+
+
 @dataclass
 class Decision:
     """The agent's next motion and why."""
@@ -64,6 +68,7 @@ class Agent:
         self.seen_cells: list[int] = []  #: the map's seen cells after each integration
         self._looking: list[MotionPrimitive] = []
         self._unreachable_for = 0  # steps in a row with clusters left, none reachable, the map not growing
+        self._standing: tuple[np.ndarray, int] | None = None  # where, and for how many such steps, the robot stood
         # the global layer's tries when a stall handed it the motion (frontier.hold_visit), else None
         self._held_at: int | None = None
 
@@ -143,22 +148,34 @@ class Agent:
         stalled = held is not None or self.stalled()
         if not (little or stalled):
             self.global_goals.interrupt()  # the tree found enough: it chooses the motion
-            self._unreachable_for = 0
+            self._unreachable_for, self._standing = 0, None
             return Decision(plan.first_step, plan)
         # The global layer: nothing worth INFOMIN within the tree's reach (or what it
         # promises does not come): head for the nearest frontier cluster's viewpoints.
         goal = held if held is not None else self._global_step(T_world_body, stalled)
         if goal.first_step is not None:
-            self._unreachable_for = 0
+            self._unreachable_for, self._standing = 0, None
             return self._towards_goal(T_world_body, goal, plan)
         if goal.stop_reason == "no frontier cluster left":
             return Decision(None, plan, stop_reason="no frontier cluster left")  # explored
-        # No cluster reachable now: the tree's step, for as long as the map still grows.
+        # No cluster reachable now: the tree's step, for as long as the map still grows, or
+        # (the map not growing) for as long as the robot still moves.
         self._unreachable_for = self._unreachable_for + 1 if stalled else 0
         limit = self.config.frontier.unreachable_steps
         if limit is not None and self._unreachable_for >= limit:
             return Decision(None, plan, stop_reason=f"no reachable frontier cluster left, and the map did not "
                                                     f"grow in {limit} steps")
+        here = T_world_body[:3, 3]
+        if not stalled:
+            self._standing = None
+        elif self._standing is not None and np.linalg.norm(here - self._standing[0]) < _STILL:
+            self._standing = (self._standing[0], self._standing[1] + 1)
+        else:
+            self._standing = (here.copy(), 1)
+        limit = self.config.frontier.standstill_steps
+        if limit is not None and self._standing is not None and self._standing[1] >= limit:
+            return Decision(None, plan, stop_reason=f"the robot stood still for {limit} steps with no reachable "
+                                                    f"frontier cluster, and the map did not grow")
         return Decision(plan.first_step, plan)
 
     def _global_step(self, T_world_body: np.ndarray, stalled: bool) -> Plan:

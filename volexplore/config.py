@@ -69,8 +69,8 @@ MODE_DEFAULTS = {
     "frontier.hold_visit": {"2d": False, "3d": True},
     # The global layer's viewpoints tested by a ray cast through the map: office seeds 0-2 end by
     # themselves at 567-616 steps with 99.9-100 % completeness; in 2D the circles took 192 steps
-    # on average against 171 without it (hallway 295 against 307; Intel seeds 0-1 83.4 and
-    # 98.0 % against 97.6 and 96.3 %), so 2D keeps the sight footprint alone (README, "Global
+    # on average against 171 without it (hallway 295 against 307; Intel seeds 0-1 97.3 and
+    # 96.6 % against 97.6 and 96.3 %), so 2D keeps the sight footprint alone (README, "Global
     # exploration").
     "frontier.ray_cast_viewpoints": {"2d": False, "3d": True},
 }
@@ -229,6 +229,12 @@ class FrontierConfig:
     #: and the map is not growing; None: off (the default: on Intel seeds 0-4, 50 steps ended
     #: every run early, one at 38.4 %: the clusters it called unreachable were not)
     unreachable_steps: int | None = None
+    #: the run ends when, for this many steps in a row, clusters are left but none is
+    #: reachable, the map is not growing and the robot stands where it stood (the tree's steps
+    #: only turn it in place): a run never spends its budget standing still (the Intel map,
+    #: seed 0, with ``ray_cast_viewpoints`` before its fallback: turning left and right in place
+    #: from step 1690 to the budget's 3533); None: off
+    standstill_steps: int | None = 100
     #: which cluster is the goal: "tour", the first of the shortest open tour through every
     #: cluster's viewpoints (after FUEL), or "nearest" by path length; default: "tour" (2D),
     #: "nearest" (3D), see MODE_DEFAULTS
@@ -257,6 +263,8 @@ class FrontierConfig:
             raise ConfigError(f"frontier.stall_gain must be >= 0, got {self.stall_gain!r}")
         if self.unreachable_steps is not None and self.unreachable_steps < 1:
             raise ConfigError(f"frontier.unreachable_steps must be >= 1, got {self.unreachable_steps}")
+        if self.standstill_steps is not None and self.standstill_steps < 1:
+            raise ConfigError(f"frontier.standstill_steps must be >= 1, got {self.standstill_steps}")
         if self.order is not None and self.order not in FRONTIER_ORDERS:
             raise ConfigError(f"frontier.order must be one of {', '.join(FRONTIER_ORDERS)}, got {self.order!r}")
 

@@ -637,11 +637,12 @@ class FrontierPlanner:
         (centres ``voxels``; all of them where fewer) by a ray cast through the map
         (:meth:`MeasurementPredictor.visible_targets`: in range and vertical field of view,
         no surface on the line of sight): FUEL's viewpoint test.  Reachable cells are tested
-        nearest first, ``_SEE_CHUNK`` at a time, and the first that see enough are the goal
-        (empty where the reachable ones see too little but an unreachable one sees enough);
-        None where no cell of ``goal`` sees enough.  At most ``_SEE_CELLS`` cells of each
-        kind are tested (spread over the rest beyond the nearest), each against at most
-        ``_SEE_VOXELS`` of the voxels (evenly spread, the count scaled up)."""
+        nearest first, ``_SEE_CHUNK`` at a time, and the first that see enough are the goal;
+        where the reachable ones see too little but an unreachable one sees enough, the
+        reachable ones all (as without the test); None where no cell of ``goal`` sees
+        enough.  At most ``_SEE_CELLS`` cells of each kind are tested (spread over the rest
+        beyond the nearest), each against at most ``_SEE_VOXELS`` of the voxels (evenly
+        spread, the count scaled up)."""
         pick = np.unique(np.linspace(0, len(voxels) - 1, min(len(voxels), _SEE_VOXELS)).round().astype(np.int64))
         targets, scale = voxels[pick], len(voxels) / len(pick)
         need = min(self.config.min_cluster, len(voxels))
@@ -659,7 +660,11 @@ class FrontierPlanner:
         far = idx[~reachable]
         for chunk in _spread(len(far)):
             if (self._sees(far[chunk], targets, here) * scale >= need).any():
-                return out  # seen from a cell the robot cannot reach now
+                # Seen from a cell the robot cannot reach now: the reachable cells of the
+                # footprint stay its goal (a visit there grows the map towards the one that
+                # sees it, and counts a try), so that it is not left for ever unvisited.
+                out[tuple(near.T)] = True
+                return out
         return None
 
     def _sees(self, cells: np.ndarray, targets: np.ndarray, here: Replan) -> np.ndarray:
