@@ -441,7 +441,8 @@ def test_a_viewpoint_sees_the_voxels_in_range_and_view_that_no_surface_hides():
     out_of_range = [[0.1, 0.0, 0.5], [0.0, 1.1, 0.5]]
     targets = np.array(seen + hidden + out_of_range)
     assert pred.visible_targets(origin, targets)[0] == len(seen)
-    assert pred.visible_targets(origin, targets, max_range=0.5)[0] == 3  # (the wall at 0.4 m, and 0.2, 0.3)
+    near = MeasurementPredictor(pred.tsdf, vx.RowSensor(9, 80.0, 0.12, 0.5), sigma0=1.0, bounds=bounds)
+    assert near.visible_targets(origin, targets)[0] == 3  # a 0.5 m range: the wall at 0.4 m, and 0.2, 0.3
     # From beyond the wall's end (y = 2 m) the voxel behind it is in sight.
     assert pred.visible_targets(np.array([[0.6, 2.0, 0.5]]), np.array([[0.6, 1.6, 0.5]]))[0] == 1
     # 3D: a camera of 45 degrees vertical field of view (tan 22.5 deg = 0.414), 0.12-1.02 m.

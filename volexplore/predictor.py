@@ -217,19 +217,18 @@ class MeasurementPredictor:
                                float(self.sensor.max_range), v.key_origin, v.table, v.block_resolution,
                                v.voxel_size, v.mean, v.state, self.lo, self.hi, layer_z, int(stride))
 
-    def visible_targets(self, origins: np.ndarray, targets: np.ndarray, max_range: float | None = None) -> np.ndarray:
+    def visible_targets(self, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """How many of the voxels centred at ``targets`` (T, 3) a level turn in place at each
-        of ``origins`` (V, 3), world frame, sees: within the sensor's range (up to
-        ``max_range`` where given) and vertical field of view, its line of sight through the
-        map crossing no surface (:func:`volexplore.kernels.queries.visible_targets`)."""
+        of ``origins`` (V, 3), world frame, sees: within the sensor's range and vertical
+        field of view, its line of sight through the map crossing no surface
+        (:func:`volexplore.kernels.queries.visible_targets`)."""
         if self._view is None:
             self.refresh()
         v, s = self._view, self.sensor
         slope = (s.height / 2.0) / s.fy if isinstance(s, PinholeCamera) else 0.0  # tan(vfov / 2)
-        far = float(s.max_range if max_range is None else min(max_range, s.max_range))
         return visible_targets(np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3),
                                np.ascontiguousarray(targets, dtype=np.float64).reshape(-1, 3),
-                               float(s.min_range), far, float(slope), v.key_origin, v.table, v.block_resolution,
+                               float(s.min_range), float(s.max_range), float(slope), v.key_origin, v.table, v.block_resolution,
                                v.voxel_size, v.mean, v.state, self.tsdf.slice_height is not None)
 
     def known_free(self, points: np.ndarray, radius: float, body: np.ndarray | None = None) -> np.ndarray:
