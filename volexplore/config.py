@@ -233,7 +233,8 @@ class FrontierConfig:
     #: reachable, the map is not growing and the robot stands where it stood (the tree's steps
     #: only turn it in place): a run never spends its budget standing still (the Intel map,
     #: seed 0, with ``ray_cast_viewpoints`` before its fallback: turning left and right in place
-    #: from step 1690 to the budget's 3533); None: off
+    #: from step 1690 to the budget's 3533); None (from Python) or a number above the step
+    #: budget (in TOML): off
     standstill_steps: int | None = 100
     #: which cluster is the goal: "tour", the first of the shortest open tour through every
     #: cluster's viewpoints (after FUEL), or "nearest" by path length; default: "tour" (2D),
@@ -245,8 +246,9 @@ class FrontierConfig:
     hold_visit: bool | None = None
     #: a cluster's viewpoints are the known-free cells from which a ray cast through the map
     #: sees ``frontier_planner.min_cluster`` of its voxels (in range and vertical field of view,
-    #: no surface on the way; FUEL's viewpoint test), not its sight footprint alone, and a
-    #: cluster that no known-free cell sees is given up on at once; default: see MODE_DEFAULTS
+    #: no surface on the way; FUEL's viewpoint test), not its sight footprint alone (where only
+    #: cells the robot cannot reach see it, its reachable footprint cells), and a cluster that
+    #: no known-free cell sees is given up on at once; default: see MODE_DEFAULTS
     ray_cast_viewpoints: bool | None = None
     #: nats per metre: while the global layer drives towards a cluster, the tree plans anyway
     #: and each node's value gains this much per metre it stands nearer the cluster's

@@ -275,8 +275,9 @@ class FrontierPlanner:
     angle leaves a few frontier voxels in front of a whole room).  With ``ray_cast_viewpoints``
     (the global layer's ``frontier.ray_cast_viewpoints``) a goal cell must also see
     ``min_cluster`` of the cluster's voxels by a ray cast through the map (FUEL's viewpoint
-    test, :meth:`_seeing`), and a cluster that no known-free cell sees is given up on at
-    once.  After tries, the candidates
+    test, :meth:`_seeing`; where only cells the robot cannot reach see it, its reachable
+    footprint cells), and a cluster that no known-free cell sees is given up on at once.
+    After tries, the candidates
     are ranked again in the same replan (the far part of a cluster tried around the robot
     is still one).  With no candidate left, or none reachable, the plan has no first step
     and says why.

@@ -228,8 +228,8 @@ class MeasurementPredictor:
         slope = (s.height / 2.0) / s.fy if isinstance(s, PinholeCamera) else 0.0  # tan(vfov / 2)
         return visible_targets(np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3),
                                np.ascontiguousarray(targets, dtype=np.float64).reshape(-1, 3),
-                               float(s.min_range), float(s.max_range), float(slope), v.key_origin, v.table, v.block_resolution,
-                               v.voxel_size, v.mean, v.state, self.tsdf.slice_height is not None)
+                               float(s.min_range), float(s.max_range), float(slope), v.key_origin, v.table,
+                               v.block_resolution, v.voxel_size, v.mean, v.state, self.tsdf.slice_height is not None)
 
     def known_free(self, points: np.ndarray, radius: float, body: np.ndarray | None = None) -> np.ndarray:
         """Whether the robot (a ball of ``radius``) may stand at each point (N, 3); see
