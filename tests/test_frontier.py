@@ -527,6 +527,55 @@ def test_a_cluster_seen_only_from_where_the_robot_cannot_reach_keeps_its_reachab
     assert tried and goals.given_up == [] and goals.tries[tuple(cells.T)].max() == 1  # headed for (no tree: a try)
 
 
+def test_a_cluster_with_no_reachable_cell_in_its_footprint_is_visited_from_within_the_sensors_range():
+    """The global layer's last tier (:meth:`FrontierPlanner._seeing_in_range`; FUEL samples
+    its viewpoints over the sensor's range): an island of known free space 1.6 m beyond the
+    seen disc, unseen space between, leaves a cluster on its rim whose sight footprint
+    (``reach``, 0.5 m) holds no cell the robot can reach (Intel seed 1 ended with 34 such
+    clusters, 0.6-2.4 m from reachable space).  Once the disc's own clusters are given up on,
+    its goal is the reachable cells within the sensor's 4.5 m that see ``min_cluster`` of its
+    voxels by a ray cast through the map, nearest first: the robot's own cell.  The robot
+    looks around there (a full turn); the visit is a try at the whole cluster, not only at
+    the part within the footprint of where it stands, so that after ``max_tries`` visits the
+    cluster is given up on, with its reason, and no cluster is left.  Unseen voxels behind
+    the wall, which no reachable cell sees, get no goal and are not given up on."""
+    from volexplore.frontier import cluster_frontiers
+
+    tsdf = _walled_map()
+    tsdf.mark_free(np.array([[-2.2, 0.0, 0.5]]), 0.3)  # the island, 1.6 m beyond the disc (radius 0.6 m)
+    config, pred, prims, goals, here = _walled_layer(tsdf)
+    frontiers = tsdf.frontiers(pred.lo, pred.hi)
+    labels = cluster_frontiers(frontiers, tsdf.voxel_size)
+    on_island = frontiers[:, 0] < -1.5
+    rim = labels[on_island][0]
+    assert (labels[on_island] == rim).all() and (labels[~on_island] != rim).all()
+    cells = goals.grid.cells(frontiers)
+    voxels = frontiers[on_island]
+    mask = np.zeros(goals.grid.shape, dtype=bool)
+    mask[tuple(cells[on_island].T)] = True
+    assert not np.isfinite(here.from_robot[goals.grid.within(mask, goals._sight) & here.free]).any()
+    # Its goal: reachable cells within range that see enough of it, the robot's cell first.
+    goal = goals._seeing_in_range(voxels, here)
+    assert goal is not None and goal[tuple(here.cell)] and np.isfinite(here.from_robot[goal]).all()
+    origins = goals.grid.centres(np.argwhere(goal))
+    origins[:, 2] = 0.5
+    need = config.frontier_planner.min_cluster
+    assert (pred.visible_targets(origins, voxels) >= need).all()
+    gap = np.linalg.norm(origins[:, None, :2] - voxels[None, :, :2], axis=2).min(axis=1)
+    assert (gap > config.frontier_planner.reach).all() and (gap <= pred.sensor.max_range).all()
+    behind = np.array([[2.0, y * 0.05, 0.5] for y in range(-10, 11)])  # every line of sight crosses the wall
+    assert goals._seeing_in_range(behind, here) is None
+    # The visits: the disc's clusters given up on, the robot looks around at the rim from afar.
+    goals.tries[tuple(cells[~on_island].T)] = config.frontier_planner.max_tries
+    robot = here.root
+    turns = [goals.plan(robot) for _ in range(8)]  # 8 x 0.8 rad: a full turn
+    assert all(p.first_step is not None and p.first_step.length == 0.0 for p in turns)
+    assert (goals.tries[tuple(cells[on_island].T)] == 1).all()  # the whole cluster: one try
+    assert goals.plan(robot).stop_reason == "no frontier cluster left"  # looked around here: the other tries
+    assert goals.given_up == [(int(mask.sum()), "at a viewpoint within the sensor's range where the robot has "
+                                                "looked around")]
+
+
 def test_the_progress_term_lets_the_tree_drive_towards_the_global_goal():
     """``frontier.progress_weight``: where the global layer's step is a drive towards a
     cluster, the tree plans with a bonus of the weight times each node's progress towards it

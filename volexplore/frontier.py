@@ -14,9 +14,12 @@ cast through the map sees enough of it, :meth:`FrontierPlanner._seeing`), and th
 drives to the cluster nearest by path length over known free space (a breadth-first
 wavefront), or to the first of the shortest tour through all of them (``frontier.order =
 "tour"``, after FUEL: :func:`open_tour`; the 2D default, the nearest the 3D one,
-:data:`volexplore.config.MODE_DEFAULTS`); a cluster that stays after the robot stood at its
-viewpoints, or that no drive reaches, is given up on after ``max_tries``.  When no cluster is
-left, exploration is over.
+:data:`volexplore.config.MODE_DEFAULTS`).  Once none of those is reachable, a cluster whose
+viewpoints all lie where the robot cannot reach is looked at from afar: from the reachable
+cells within the sensor's range that see it by a ray cast
+(:meth:`FrontierPlanner._seeing_in_range`, as FUEL samples its viewpoints).  A cluster that
+stays after the robot stood at its viewpoints, or that no drive reaches, is given up on after
+``max_tries``.  When no cluster is left, exploration is over.
 
 The same machinery, driving on its own, is the ``frontier`` baseline (Yamauchi 1997):
 :class:`FrontierPlanner` is both.
@@ -35,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from .config import Config, FrontierPlannerConfig, mode_default
 from .planner import Plan, PrimitiveTree, branch
@@ -277,6 +281,11 @@ class FrontierPlanner:
     ``min_cluster`` of the cluster's voxels by a ray cast through the map (FUEL's viewpoint
     test, :meth:`_seeing`; where only cells the robot cannot reach see it, its reachable
     footprint cells), and a cluster that no known-free cell sees is given up on at once.
+    Last, where no way is closed (they are reopened first) and nothing else is reachable, a
+    cluster of ``min_cluster`` voxels with no reachable cell in its footprint is a goal from
+    the reachable cells within the sensor's range that see ``min_cluster`` of its voxels by
+    that ray cast (:meth:`_seeing_in_range`); a visit there is a try at the whole cluster,
+    and a cluster that no reachable cell sees waits (the map may open a way to it).
     After tries, the candidates
     are ranked again in the same replan (the far part of a cluster tried around the robot
     is still one).  With no candidate left, or none reachable, the plan has no first step
@@ -318,6 +327,8 @@ class FrontierPlanner:
         self._closest = math.inf  # the nearest the drive to the target has come (cells)
         self._no_progress = 0
         self._target_size = 0.0  # its frontier voxels when the robot arrived
+        # what the look-around under way tries, and the reason kept where that gives it up
+        self._visit: tuple[np.ndarray, str] = (self._target, "")
         self._looked = np.zeros(self.grid.shape, dtype=bool)  # the cells of past look-arounds
         self.driven = np.zeros(self.grid.shape, dtype=bool)  #: the cells of the robot's own path
         self._closed = np.zeros(self.grid.shape, dtype=bool)  # cells a stalled drive could not enter
@@ -354,7 +365,7 @@ class FrontierPlanner:
             if not self._turns:
                 cell = self.grid.cells(root[:3, 3])[0]
                 self._looked[tuple(cell)] = True
-                self._tried(self._target & self._seen_from(cell), "looked around at a viewpoint, it stays")
+                self._tried(*self._visit)
             return self._in_place(root, step, self._target_size, t_start)
         # Follow the way out that the finer tree found, while its next motion stays admissible.
         if self._escaping:
@@ -408,10 +419,14 @@ class FrontierPlanner:
         # again (a cluster tried around the robot may have a far part left).
         here = Replan(root, node_poses, parent, prim, free, tree, from_robot, cell, self._around(cell),
                       self._seen_from(cell), t_start)
-        # Once no large cluster is reachable, the small ones whose look-around reveals enough.
-        for small in (False, True) if self.config.min_reveal > 0 else (False,):
-            while candidates := self._candidates(frontiers, cells, labels, small):
-                step, tried = self._visit_nearest(candidates, here, small)
+        # Once no large cluster is reachable, the small ones whose look-around reveals enough;
+        # then the large ones with no reachable cell in their footprint, from the reachable
+        # cells within the sensor's range that see them (:meth:`_seeing_in_range`), once no
+        # way is closed (reopened first: a visit from afar tries the whole cluster).
+        tiers = ("footprint", "small") if self.config.min_reveal > 0 else ("footprint",)
+        for tier in tiers if self._closed.any() else tiers + ("range",):
+            while candidates := self._candidates(frontiers, cells, labels, small=tier == "small"):
+                step, tried = self._visit_nearest(candidates, here, tier)
                 if step is not None:
                     return step
                 if not tried:
@@ -433,13 +448,19 @@ class FrontierPlanner:
         return node_poses, parent, prim, free, tree, wavefront(free, start)
 
     def _visit_nearest(self, candidates: list[tuple[np.ndarray, np.ndarray]], here: Replan,
-                       small: bool = False) -> tuple[Plan | None, bool]:
+                       tier: str = "footprint") -> tuple[Plan | None, bool]:
         """The step towards (or the look-around at) the nearest candidate cluster that is
         still to visit from ``here``, or None; and whether tries were counted on the way (at
         clusters visited or unreached from here: the caller ranks the clusters again).
-        ``small``: the candidates are clusters of fewer than ``min_cluster`` voxels, each one
-        only where its look-around would reveal ``min_reveal`` (:meth:`_reveals`, evaluated
-        nearest first as the visits need them)."""
+
+        ``tier``: ``"footprint"``, clusters of ``min_cluster`` voxels, their goal the cells
+        of their sight footprint (:meth:`WavefrontGrid.sight`); ``"small"``, clusters of
+        fewer voxels, each one only where its look-around would reveal ``min_reveal``
+        (:meth:`_reveals`, evaluated nearest first as the visits need them); ``"range"``,
+        clusters of ``min_cluster`` voxels whose footprint has no cell the robot can reach,
+        their goal the reachable cells within the sensor's range that see them
+        (:meth:`_seeing_in_range`): a visit there is a try at the whole cluster (the
+        footprint of the cell the robot looks around at need not cover it)."""
         c = self.config
         tries = int(self.tries.sum())
         ranked = []
@@ -447,7 +468,13 @@ class FrontierPlanner:
             mask = np.zeros(self.grid.shape, dtype=bool)
             mask[tuple(mine.T)] = True
             goal = self.grid.within(mask, self._sight) & here.free
-            if self.ray_cast_viewpoints and not small and goal.any():  # (small ones: their own ray cast)
+            if tier == "range":
+                if np.isfinite(here.from_robot[goal]).any():
+                    continue  # the footprint tier's: it has reachable cells there
+                goal = self._seeing_in_range(voxels, here)
+                if goal is None:
+                    continue  # no reachable cell sees it now: left for later (the map grows)
+            elif self.ray_cast_viewpoints and tier == "footprint" and goal.any():  # (small: their own ray cast)
                 goal = self._seeing(goal, voxels, here)
                 if goal is None:  # no known-free cell sees it: given up on at once
                     self._tried(mask, "no viewpoint sees it (ray cast through the map)", give_up=True)
@@ -456,18 +483,23 @@ class FrontierPlanner:
             if math.isfinite(d):
                 ranked.append((d, len(mine), mask, goal))
         ranked.sort(key=lambda r: (r[0], -r[1]))
-        if small:
+        if tier == "small":
             ranked = (r for r in ranked if self._reveals(r[3], r[0], here) >= self.config.min_reveal)
-        elif self.order == "tour":
+        elif tier == "footprint" and self.order == "tour":
             ranked = self._tour(ranked, here)
         for d, size, mask, goal in ranked:
             if goal[tuple(here.cell)]:
                 # Arrived: look around (Yamauchi's sensor sweep), or count the visit at once
                 # where the robot has already looked around nearby (it saw what it could).
+                # The visit tries the part of the cluster a look-around here sees; from a
+                # viewpoint within the sensor's range, the whole cluster.
                 self._target, self._closest, self._no_progress = mask, math.inf, 0
+                part, where = (mask, "a viewpoint within the sensor's range") if tier == "range" \
+                    else (mask & here.seen, "a viewpoint")
                 if not c.look_around or (self._looked & here.around).any():
-                    self._tried(mask & here.seen, "at a viewpoint where the robot has looked around")
+                    self._tried(part, f"at {where} where the robot has looked around")
                     continue
+                self._visit = (part, f"looked around at {where}, it stays")
                 self._target_size = float(size)
                 self._show(mask, goal)
                 self._turns = full_turn(self.primitives)
@@ -644,29 +676,69 @@ class FrontierPlanner:
         enough.  At most ``_SEE_CELLS`` cells of each kind are tested (spread over the rest
         beyond the nearest), each against at most ``_SEE_VOXELS`` of the voxels (evenly
         spread, the count scaled up)."""
-        pick = np.unique(np.linspace(0, len(voxels) - 1, min(len(voxels), _SEE_VOXELS)).round().astype(np.int64))
-        targets, scale = voxels[pick], len(voxels) / len(pick)
-        need = min(self.config.min_cluster, len(voxels))
         idx = np.argwhere(goal)
         d = here.from_robot[tuple(idx.T)]
         reachable = np.isfinite(d)
         near = idx[reachable][np.argsort(d[reachable], kind="stable")]
         out = np.zeros(goal.shape, dtype=bool)
-        for chunk in _spread(len(near)):
-            cells = near[chunk]
-            ok = self._sees(cells, targets, here) * scale >= need
-            if ok.any():
-                out[tuple(cells[ok].T)] = True
-                return out
-        far = idx[~reachable]
-        for chunk in _spread(len(far)):
-            if (self._sees(far[chunk], targets, here) * scale >= need).any():
-                # Seen from a cell the robot cannot reach now: the reachable cells of the
-                # footprint stay its goal (a visit there grows the map towards the one that
-                # sees it, and counts a try), so that it is not left for ever unvisited.
-                out[tuple(near.T)] = True
-                return out
+        seeing = self._first_seeing(near, voxels, here)
+        if len(seeing):
+            out[tuple(seeing.T)] = True
+            return out
+        if len(self._first_seeing(idx[~reachable], voxels, here)):
+            # Seen from a cell the robot cannot reach now: the reachable cells of the
+            # footprint stay its goal (a visit there grows the map towards the one that
+            # sees it, and counts a try), so that it is not left for ever unvisited.
+            out[tuple(near.T)] = True
+            return out
         return None
+
+    def _seeing_in_range(self, voxels: np.ndarray, here: Replan) -> np.ndarray | None:
+        """For a cluster (voxel centres ``voxels``) whose sight footprint has no cell the
+        robot can reach: the reachable known-free cells within the sensor's range of it
+        (horizontal distance to its nearest voxel at most ``max_range``; 3D, within the
+        vertical field of view's reach at that range) from which a level turn in place sees
+        at least ``min_cluster`` of its voxels by a ray cast through the map, nearest to the
+        robot first as in :meth:`_seeing` (FUEL samples its viewpoints over the sensor's
+        range; the Intel map, seed 1, ended with 34 clusters 0.6-2.4 m from the nearest
+        reachable cell, seen only from islands of known free space).  None where no
+        reachable cell sees enough."""
+        sensor = self.predictor.sensor
+        idx = np.argwhere(np.isfinite(here.from_robot))
+        centres = self.grid.centres(idx)
+        # Stage: the reachable cells in the box of the cluster grown by the range.
+        grow = np.full(3, sensor.max_range)
+        slope = (sensor.height / 2.0) / sensor.fy if isinstance(sensor, PinholeCamera) else 0.0
+        grow[2] = math.inf if self.grid.planar else sensor.max_range * slope + self.grid.cell
+        box = np.all((centres >= voxels.min(axis=0) - grow) & (centres <= voxels.max(axis=0) + grow), axis=1)
+        idx, centres = idx[box], centres[box]
+        if not len(idx):
+            return None
+        # Stage: those within range of the cluster's nearest voxel, nearest to the robot first.
+        h, _ = cKDTree(voxels[:, :2]).query(centres[:, :2], distance_upper_bound=sensor.max_range)
+        idx = idx[np.isfinite(h)]
+        idx = idx[np.argsort(here.from_robot[tuple(idx.T)], kind="stable")]
+        # Stage: the first that see enough (FUEL's viewpoint test).
+        seeing = self._first_seeing(idx, voxels, here)
+        if not len(seeing):
+            return None
+        out = np.zeros(self.grid.shape, dtype=bool)
+        out[tuple(seeing.T)] = True
+        return out
+
+    def _first_seeing(self, cells: np.ndarray, voxels: np.ndarray, here: Replan) -> np.ndarray:
+        """Of ``cells`` (K, 3; in the order to test them, :func:`_spread`), those of the
+        first batch from which a level turn in place sees at least ``min_cluster`` of
+        ``voxels`` (all of them where fewer), each tested against at most ``_SEE_VOXELS``
+        of them (evenly spread, the count scaled up); (0, 3) where none does."""
+        pick = np.unique(np.linspace(0, len(voxels) - 1, min(len(voxels), _SEE_VOXELS)).round().astype(np.int64))
+        targets, scale = voxels[pick], len(voxels) / len(pick)
+        need = min(self.config.min_cluster, len(voxels))
+        for chunk in _spread(len(cells)):
+            ok = self._sees(cells[chunk], targets, here) * scale >= need
+            if ok.any():
+                return cells[chunk][ok]
+        return np.zeros((0, 3), dtype=np.int64)
 
     def _sees(self, cells: np.ndarray, targets: np.ndarray, here: Replan) -> np.ndarray:
         """How many of ``targets`` a look-around at each cell's centre sees (2D: at the
