@@ -174,7 +174,7 @@ def test_path_recursion_weighs_eq13_with_the_earlier_views_precision():
     v = by_hand.view()
     for views in (first, second):  # ... with eq. (14)'s precisions of the earlier views added
         for key, p in zip(unpack_voxel_keys(views.keys), views.meas_precision):
-            idx = lookup(v.key_origin, v.table, v.block_resolution, *key)
+            idx = lookup(v, *key)
             if idx >= 0 and v.state[idx] == vx.VoxelState.TSDF:
                 v.precision[idx] += p
     expected = MeasurementPredictor(by_hand, sensor, sigma0=1.0, bounds=BOUNDS).predict(poses[2][None])
@@ -397,9 +397,8 @@ def test_the_collision_rule_passes_balls_in_all_free_blocks_as_its_voxel_loop_do
     g = np.stack(np.meshgrid(np.arange(-0.8, 0.81, 0.07), np.arange(-0.6, 0.61, 0.09), np.arange(0.2, 2.3, 0.07),
                              indexing="ij"), -1).reshape(-1, 3)
     for strict in (False, True):
-        answers = [ball_known_free(g, 0.2, v.key_origin, v.table, free, v.block_resolution, v.voxel_size, v.mean,
-                                   v.state, pred.lo, pred.hi, np.nan, np.full(3, np.inf), strict,
-                                   np.zeros(len(v.state), dtype=np.uint8))
+        answers = [ball_known_free(g, 0.2, v._replace(block_free=free), pred.lo, pred.hi, np.nan, np.full(3, np.inf),
+                                   strict, np.zeros(len(v.state), dtype=np.uint8))
                    for free in (v.block_free, np.zeros_like(v.block_free))]
         assert np.array_equal(answers[0], answers[1]) and answers[0].any() and not answers[0].all()
     assert sum(in_free_blocks(p) for p in g) > 50  # the fast path is taken for these

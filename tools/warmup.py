@@ -59,8 +59,7 @@ def compile_half(half: str) -> None:
             agent.predictor.visible_targets(T[:3, 3][None], T[:3, 3][None] + 1.0)  # the global layer's viewpoints
             wavefront(np.ones((2, 2, 1), dtype=bool), np.eye(2, dtype=bool)[:, :, None])
             if not explorer.planar:  # the 3D evaluation's surface look-up
-                v = agent.tsdf.view()
-                near_tsdf(np.zeros((1, 3)), 0.1, v.key_origin, v.table, v.block_resolution, v.voxel_size, v.state)
+                near_tsdf(np.zeros((1, 3)), 0.1, agent.tsdf.view())
         else:
             # Depth prediction and band measurements (eq. 12-14).
             agent.predictor.predict((T @ agent.T_body_sensor)[None])

@@ -563,9 +563,7 @@ class ObservableSet:
         tol = 2.0 * tsdf.voxel_size if tolerance is None else check_number("tolerance", tolerance, strict=False)
         if pts.shape[0] == 0 or tsdf.num_blocks == 0:
             return np.zeros(pts.shape[0], dtype=bool)
-        v = tsdf.view()
-        return near_tsdf(np.ascontiguousarray(pts, dtype=np.float64), float(tol), v.key_origin, v.table,
-                         v.block_resolution, v.voxel_size, v.state)
+        return near_tsdf(np.ascontiguousarray(pts, dtype=np.float64), float(tol), tsdf.view())
 
     def coverage(self, tsdf: GaussianTSDF) -> float:
         """Fraction in ``[0, 1]`` of the observable set that ``tsdf`` has observed

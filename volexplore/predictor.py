@@ -20,10 +20,10 @@ import numpy as np
 from .config import Config, SensorConfig, mode_default
 from .errors import InputError
 from .kernels import prediction as P
-from .kernels.integration import PINHOLE
 from .kernels.queries import ball_known_free, visible_targets, visible_unknown
+from .kernels.voxels import MapView, Region
 from .sensors import PinholeCamera, RowSensor, Sensor
-from .tsdf import GaussianTSDF, MapView, sensor_params
+from .tsdf import GaussianTSDF, sensor_params
 
 
 @dataclass
@@ -139,6 +139,10 @@ class MeasurementPredictor:
         samples = int(math.ceil(band * np.linalg.norm(self.rays, axis=1).max() / vs)) + 2
         self.max_blocks = int(min(np.prod(self.block_n), len(self.rays) * samples))
         self.voxels_per_block = res ** 2 if tsdf.slice_height is not None else res ** 3
+        # where the planner looks, as the kernels take it (the slice's layer: NaN in 3D)
+        layer_z = math.nan if tsdf.slice_height is None else round(tsdf.slice_height / vs) * vs
+        self.region = Region(self.lo, self.hi, float(layer_z), self.block_lo, self.block_n)
+        self.model = tsdf.band_model(float(sensor.noise_coeff))  # the integration's, repeated (eq. 14)
         self._view: MapView | None = None
         # the strict collision rule's memo of the voxels beside the surface, for the snapshot
         self._beside: np.ndarray | None = None
@@ -166,14 +170,10 @@ class MeasurementPredictor:
             path = PathPrecision.none(len(poses))
         elif path.earlier.shape[0] != len(poses):
             raise InputError(f"path: {path.earlier.shape[0]} rows of earlier views for {len(poses)} poses")
-        view, t = self._view, self.tsdf
         t0 = time.perf_counter()
-        layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
         depth, kind, factors, normals, blocks, num_blocks = P.predict_depths(
-            self.kind, self.params, self.rays, poses, view.key_origin, view.table, view.block_free,
-            view.block_resolution, view.voxel_size, view.mean, view.precision, view.state, self.lo, self.hi,
-            self.sensor.min_range, self.sensor.max_range, t.trunc_pos, t.trunc_neg, t.normal_corrected,
-            t.incidence_floor, layer_z, self.block_lo, self.block_n, self.max_blocks, path.as_tuple())
+            self.kind, self.params, self.rays, poses, self._view, self.region, float(self.sensor.min_range),
+            float(self.sensor.max_range), self.model, self.max_blocks, path.as_tuple())
         t1 = time.perf_counter()
         # Each view may write at most every voxel of its blocks: the result is allocated for
         # that bound (its pages are only touched where measurements land).
@@ -184,17 +184,14 @@ class MeasurementPredictor:
         base = into.size
         offsets = np.zeros(len(poses) + 1, dtype=np.int64)
         gain = np.zeros(len(poses))
-        img_h, img_w = (int(self.params[5]), int(self.params[4])) if self.kind == PINHOLE else (1, len(self.rays))
         for a in range(0, len(poses), self.chunk):
             b = min(a + self.chunk, len(poses))
             local = bound[a:b + 1] - bound[a]
             if len(self._work[0]) < local[-1]:  # a workspace reused across calls (no page faults)
                 self._work = tuple(np.empty(int(local[-1] * 1.25), dtype=d) for d in (np.int64, np.float64, np.float64))
             counts, gain[a:b] = P.band_measurements(
-                self.kind, self.params, poses[a:b], depth[a:b], factors[a:b], normals[a:b], img_h, img_w, blocks[a:b], num_blocks[a:b], local,
-                self.block_lo, self.block_n, view.key_origin, view.table, view.block_resolution, view.voxel_size,
-                view.mean, view.precision, view.state, self.lo, self.hi, t.trunc_pos, t.trunc_neg, t.taper_eps,
-                float(self.sensor.noise_coeff), t.depth_jump, self.sigma0 ** 2, layer_z, *self._work)
+                self.kind, self.params, poses[a:b], depth[a:b], factors[a:b], normals[a:b], blocks[a:b],
+                num_blocks[a:b], local, self._view, self.region, self.model, self.sigma0 ** 2, self._work)
             np.cumsum(counts, out=offsets[a + 1:b + 1])
             offsets[a + 1:b + 1] += offsets[a]
             P.pack(local, counts, *self._work, offsets[a:b] + base, into.keys, into.prior_var, into.meas_precision)
@@ -210,12 +207,10 @@ class MeasurementPredictor:
         :func:`volexplore.kernels.queries.visible_unknown`; ``stride``: the lattice step)."""
         if self._view is None:
             self.refresh()
-        v, t = self._view, self.tsdf
-        layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
         poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 4, 4)
         return visible_unknown(self.kind, self.params, poses, float(self.sensor.min_range),
-                               float(self.sensor.max_range), v.key_origin, v.table, v.block_resolution,
-                               v.voxel_size, v.mean, v.state, self.lo, self.hi, layer_z, int(stride))
+                               float(self.sensor.max_range), self._view, self.lo, self.hi, self.region.layer_z,
+                               int(stride))
 
     def visible_targets(self, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """How many of the voxels centred at ``targets`` (T, 3) a level turn in place at each
@@ -224,12 +219,12 @@ class MeasurementPredictor:
         (:func:`volexplore.kernels.queries.visible_targets`)."""
         if self._view is None:
             self.refresh()
-        v, s = self._view, self.sensor
+        s = self.sensor
         slope = (s.height / 2.0) / s.fy if isinstance(s, PinholeCamera) else 0.0  # tan(vfov / 2)
         return visible_targets(np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3),
                                np.ascontiguousarray(targets, dtype=np.float64).reshape(-1, 3),
-                               float(s.min_range), float(s.max_range), float(slope), v.key_origin, v.table,
-                               v.block_resolution, v.voxel_size, v.mean, v.state, self.tsdf.slice_height is not None)
+                               float(s.min_range), float(s.max_range), float(slope), self._view,
+                               self.tsdf.slice_height is not None)
 
     def known_free(self, points: np.ndarray, radius: float, body: np.ndarray | None = None) -> np.ndarray:
         """Whether the robot (a ball of ``radius``) may stand at each point (N, 3); see
@@ -240,16 +235,13 @@ class MeasurementPredictor:
         if self._view is None:
             self.refresh()
         v = self._view
-        t = self.tsdf
-        layer_z = math.nan if t.slice_height is None else round(t.slice_height / t.voxel_size) * t.voxel_size
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
         body = np.full(3, np.inf) if body is None else np.asarray(body, dtype=np.float64).reshape(3)
         size = len(v.state) if self.strict_clearance else 0  # 2D's plain rule asks nothing
         if self._beside is None or len(self._beside) != size:  # a new snapshot: nothing asked yet
             self._beside = np.zeros(size, dtype=np.uint8)
-        return ball_known_free(pts, float(radius), v.key_origin, v.table, v.block_free, v.block_resolution, v.voxel_size,
-                               v.mean, v.state, self.lo, self.hi, layer_z, body, self.strict_clearance,
-                               self._beside)
+        return ball_known_free(pts, float(radius), v, self.lo, self.hi, self.region.layer_z, body,
+                               self.strict_clearance, self._beside)
 
 
 def planning_sensor(sensor: Sensor, scale: float) -> Sensor:

@@ -34,6 +34,7 @@ import open3d as o3d
 
 from .kernels import integration as K
 from .kernels import voxels
+from .kernels.voxels import MapView
 from .kernels.queries import exact_sum, frontier_keys, seen_and_precisions, select_voxels
 from .config import Config
 from .errors import ConfigError, InputError, MapFileError, check_number
@@ -75,22 +76,6 @@ def sensor_params(sensor: Sensor) -> tuple[int, np.ndarray]:
         angles = sensor.angles
         return K.ROW, np.array([angles[0], angles[1] - angles[0], sensor.num_rays, quadratic], dtype=np.float64)
     raise InputError(f"sensor must be a PinholeCamera or RowSensor, got {type(sensor).__name__}")
-
-
-@dataclass(frozen=True)
-class MapView:
-    """A read-only snapshot of the map for the JIT-compiled predictors: a dense table
-    from block coordinates to buffer slots over the allocated blocks' bounding box,
-    and the flat voxel buffers (see :mod:`volexplore.kernels`)."""
-
-    key_origin: np.ndarray  # (3,) int64: block coordinates of table[0, 0, 0]
-    table: np.ndarray  # (nx, ny, nz) int64: buffer slot, or -1 where no block exists
-    block_free: np.ndarray  # (capacity,) bool: every voxel of the slot's block is seen free
-    mean: np.ndarray
-    precision: np.ndarray
-    state: np.ndarray
-    block_resolution: int
-    voxel_size: float
 
 
 @dataclass(frozen=True)
@@ -282,7 +267,7 @@ class GaussianTSDF:
         if len(buf):
             blocks = state.reshape(-1, self.block_resolution ** 3)[buf]
             block_free[buf] = np.all(blocks == VoxelState.SEEN_FREE, axis=1)
-        return MapView(origin, table, block_free, mean, precision, state, self.block_resolution, self.voxel_size)
+        return MapView(origin, table, block_free, mean, precision, state, int(self.block_resolution), float(self.voxel_size))
 
     def mark_free(self, centres: np.ndarray, radius: float) -> None:
         """Mark every unknown voxel within ``radius`` of ``centres`` (N, 3) as seen free.
@@ -402,12 +387,16 @@ class GaussianTSDF:
         keys, block_mode, block_depth, buf = keys[order], block_mode[order], block_depth[order], buf[order]
         mean, precision, state = self._buffers()
         layer_lo, layer_hi = self.layer_bounds
-        K.integrate_blocks(
-            kind, params, rot, trans, depth2d, factors, normals, self.normal_corrected, keys, block_mode, block_depth, buf * self.block_resolution ** 3,
-            mean, precision, state, self.block_resolution, self.voxel_size,
-            self.trunc_pos, self.trunc_neg, self.taper_eps, float(sensor.noise_coeff), self.depth_jump,
-            layer_lo, layer_hi, float(sensor.max_range),
-        )
+        K.integrate_blocks(kind, params, rot, trans, depth2d, factors, normals,
+                           (keys, block_mode, block_depth, buf * self.block_resolution ** 3),
+                           (mean, precision, state, int(self.block_resolution), float(self.voxel_size)),
+                           self.band_model(float(sensor.noise_coeff)), layer_lo, layer_hi, float(sensor.max_range))
+
+    def band_model(self, noise_coeff: float) -> K.BandModel:
+        """The map's measurement model for a sensor of depth noise ``noise_coeff`` (eq. 23),
+        as the integration kernels and the prediction take it."""
+        return K.BandModel(float(self.trunc_pos), float(self.trunc_neg), float(self.taper_eps), float(noise_coeff),
+                           float(self.depth_jump), bool(self.normal_corrected), float(self.incidence_floor))
 
     def _candidate_keys(self, kind, params, sensor, pose, rot, trans, depth2d, tiles, z_max) -> np.ndarray:
         """Keys of the blocks that the reading can touch: the frustum's bounding box,
@@ -505,8 +494,7 @@ class GaussianTSDF:
         """Centres (N, 3) of frontier voxels inside ``lo..hi``: unseen voxels face-adjacent to
         seen-free ones (Sec. V).  In the 2D slice mode only in-layer neighbours count."""
         v = self.view()
-        keys = np.unique(frontier_keys(v.key_origin, v.table, v.block_free, v.block_resolution, self.voxel_size, v.state,
-                                       np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64),
+        keys = np.unique(frontier_keys(v, np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64),
                                        self.slice_height is not None))
         return voxels.unpack_voxel_keys(keys) * self.voxel_size
 

@@ -1,7 +1,7 @@
 """Numba kernels: voxel states, keys and look-ups (:mod:`.voxels`), map queries
 (:mod:`.queries`), integration (:mod:`.integration`) and prediction (:mod:`.prediction`).
 
-Every kernel reads the map through the arrays of a :class:`~volexplore.tsdf.MapView`
+Every kernel reads the map through a :class:`~volexplore.kernels.voxels.MapView`
 (a dense table from block coordinates to buffer slots, and the flat voxel buffers).
 """
 

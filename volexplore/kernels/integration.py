@@ -18,6 +18,7 @@ serves both sensors:
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -30,6 +31,20 @@ ROW = 1
 
 #: Side of the square pixel tiles used to bound depth over a block's footprint.
 TILE = 8
+
+class BandModel(NamedTuple):
+    """The measurement model of the integration (Sec. III-A and III-C), which the prediction
+    repeats voxel for voxel: the truncation band, the variance taper, the sensor's depth noise
+    and the association's rules (:class:`volexplore.tsdf.GaussianTSDF` documents each)."""
+
+    trunc_pos: float  #: m in front of the surface
+    trunc_neg: float  #: m behind it (perpendicular to it where ``corrected``)
+    taper_eps: float  #: the taper's epsilon (Sec. III-C), m
+    noise_coeff: float  #: the depth noise's coefficient (eq. 23, or the constant model's metres)
+    depth_jump: float  #: m: interpolated rays that differ by more are an occlusion edge
+    corrected: bool  #: the normal-corrected band (else eq. (7) as printed)
+    incidence_floor: float  #: the least incidence factor of a corrected band
+
 
 # Block modes of the integration (see candidate_blocks).
 FULL = np.uint8(0)
@@ -522,12 +537,12 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, tfacto
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def integrate_blocks(kind, params, rot, trans, depth2d, factors, normals, corrected, keys, block_mode, block_depth, flat_base,
-                     mean, precision, state, block_res, voxel_size,
-                     trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump,
-                     layer_lo, layer_hi, free_range):
+def integrate_blocks(kind, params, rot, trans, depth2d, factors, normals, blocks, buffers, model, layer_lo, layer_hi,
+                     free_range):
     """Projective association (eq. 6-7) and the Kalman update (eq. 10-11) of every
-    voxel of the given blocks.  ``flat_base[b]`` is ``buf_index * block_res^3``.
+    voxel of the given ``blocks = (keys, block_mode, block_depth, flat_base)``
+    (:func:`candidate_blocks`; ``flat_base[b]`` is ``buf_index * block_res^3``), in place in
+    ``buffers = (mean, precision, state, block_res, voxel_size)``, by the ``model``.
 
     Per voxel, with ``h`` the interpolated depth minus the voxel's z-depth (eq. 7) and
     ``c`` the incidence factor of its nearest pixel (``factors``, :func:`incidence_factors`;
@@ -546,20 +561,19 @@ def integrate_blocks(kind, params, rot, trans, depth2d, factors, normals, correc
     from :func:`incidence_factors`): behind the end of an obliquely seen face (a door frame,
     a table's edge) the widened band would reach into free space and close a false lid.
     """
-    for b in prange(keys.shape[0]):
-        _integrate_block(b, kind, params, rot, trans, depth2d, factors, normals, corrected, keys, block_mode, block_depth, flat_base, mean,
-                         precision,
-                         state, block_res, voxel_size, trunc_pos, trunc_neg, taper_eps, noise_coeff,
-                         depth_jump, layer_lo, layer_hi, free_range)
+    for b in prange(blocks[0].shape[0]):
+        _integrate_block(b, kind, params, rot, trans, depth2d, factors, normals, blocks, buffers, model, layer_lo,
+                         layer_hi, free_range)
 
 
 @njit(cache=True, error_model="numpy")
-def _integrate_block(b, kind, params, rot, trans, depth2d, factors, normals, corrected, keys, block_mode, block_depth, flat_base, mean,
-                     precision,
-                     state, block_res, voxel_size, trunc_pos, trunc_neg, taper_eps, noise_coeff,
-                     depth_jump, layer_lo, layer_hi, free_range):
+def _integrate_block(b, kind, params, rot, trans, depth2d, factors, normals, blocks, buffers, model, layer_lo,
+                     layer_hi, free_range):
     """One block of :func:`integrate_blocks` (a plain function: numba's parfor
     transformation mis-handles this loop body when inlined into ``prange``)."""
+    keys, block_mode, block_depth, flat_base = blocks
+    mean, precision, state, block_res, voxel_size = buffers
+    trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump, corrected, _ = model
     r3 = block_res * block_res * block_res
     half_voxel = 0.5 * voxel_size
     base = flat_base[b]

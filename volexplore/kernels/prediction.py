@@ -2,8 +2,11 @@
 (Sec. III-B, eq. 12-14, frontiers of Sec. V) and the path information of eq. (22)
 over a tree with branch-and-bound.
 
-The map is read through a :class:`~volexplore.tsdf.MapView`: a dense table from
-block coordinates to buffer slots, and the flat voxel buffers.
+The map is read through a :class:`~volexplore.kernels.voxels.MapView` (``view``: a dense
+table from block coordinates to buffer slots, and the flat voxel buffers), where the planner
+looks through a :class:`~volexplore.kernels.voxels.Region` (``region``: the bounds, the 2D
+slice's layer, the box of blocks over the bounds), and the integration's measurement model
+through a :class:`~volexplore.kernels.integration.BandModel` (``model``).
 """
 
 from __future__ import annotations
@@ -23,8 +26,7 @@ FRONTIER = 2
 
 
 @njit(cache=True, error_model="numpy")
-def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block_free, res, vs, mean,
-                 precision, state, lo, hi, min_range, max_t, trunc_neg, layer_z, path, v):
+def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, view, region, min_range, max_t, trunc_neg, path, v):
     """March one ray through the map (3D DDA).  Returns (depth, kind): the expected
     surface of eq. (12)-(13) (precision-weighted Laplace estimate over the run of
     TSDF voxels around the first zero crossing of the mean), a frontier (the first
@@ -32,6 +34,8 @@ def _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block
     return.  The weights of eq. (13) are the map's precisions plus, after eq. (21), the
     predicted precisions of the earlier views of view ``v``'s path (``path``, see
     :func:`path_precision`; no earlier views: the map's alone)."""
+    key_origin, table, block_free, mean, precision, state, res, vs = view
+    lo, hi, layer_z = region.lo, region.hi, region.layer_z
     planar = layer_z == layer_z  # the 2D slice: rays stay in their layer
     ix = int(round(ox / vs))
     iy = int(round(oy / vs))
@@ -192,9 +196,7 @@ def sort_by_key(offsets, keys, meas):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def predict_depths(kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state,
-                   lo, hi, min_range, max_range, trunc_pos, trunc_neg, corrected, incidence_floor, layer_z, block_lo,
-                   block_n, max_blocks, path):
+def predict_depths(kind, params, rays, poses, view, region, min_range, max_range, model, max_blocks, path):
     """Predicted depth of every ray of every view (eq. 12-13, frontiers of Sec. V), its
     incidence factor on the predicted surface, and the blocks that each view's truncation
     bands reach (other than blocks seen free throughout, where nothing can be measured).
@@ -204,10 +206,10 @@ def predict_depths(kind, params, rays, poses, key_origin, table, block_free, res
     factor ``c`` can update voxels whose z-depth lies in ``[d - trunc_pos, d + trunc_neg / c]``
     (the association band of eq. 7, its negative side measured perpendicular to the
     surface as the integration does); the blocks that this segment passes through,
-    inside the exploration bounds (block coordinates ``block_lo + [0, block_n)``), are
-    listed per view as linear indices into that box of blocks.
+    inside the exploration bounds (the region's box of blocks), are listed per view as
+    linear indices into that box.
 
-    Where the map is not ``corrected`` (eq. (7) as printed) every factor is 1.  ``path``:
+    Where the map is not ``model.corrected`` (eq. (7) as printed) every factor is 1.  ``path``:
     the earlier views of each view's path and their predicted measurements (see
     :func:`path_precision`), for the recursion after eq. (21); ``earlier`` of shape (P, 0):
     every view from the map alone.
@@ -224,18 +226,19 @@ def predict_depths(kind, params, rays, poses, key_origin, table, block_free, res
     blocks = np.empty((n_views, max_blocks), dtype=np.int64)
     num_blocks = np.zeros(n_views, dtype=np.int64)
     for v in prange(n_views):
-        num_blocks[v] = _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res, vs, mean,
-                                    precision, state, lo, hi, min_range, max_range, trunc_pos, trunc_neg,
-                                    corrected, incidence_floor, layer_z, block_lo, block_n, depth, ret_kind, factors, normals,
-                                    blocks, path)
+        num_blocks[v] = _depths_one(v, kind, params, rays, poses, view, region, min_range, max_range, model, depth,
+                                    ret_kind, factors, normals, blocks, path)
     return depth, ret_kind, factors, normals, blocks, num_blocks
 
 
 @njit(cache=True, error_model="numpy")
-def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res, vs, mean, precision, state, lo,
-                hi, min_range, max_range, trunc_pos, trunc_neg, corrected, incidence_floor, layer_z, block_lo, block_n,
-                depth, ret_kind, factors, normals, blocks, path):
+def _depths_one(v, kind, params, rays, poses, view, region, min_range, max_range, model, depth, ret_kind, factors,
+                normals, blocks, path):
     """View ``v`` of :func:`predict_depths`; returns its number of blocks."""
+    key_origin, table, block_free, res, vs = view.key_origin, view.table, view.block_free, view.block_resolution, \
+        view.voxel_size
+    layer_z, block_lo, block_n = region.layer_z, region.block_lo, region.block_n
+    trunc_pos, trunc_neg = model.trunc_pos, model.trunc_neg
     n_rays = rays.shape[0]
     R = poses[v, :3, :3]
     ox, oy, oz = poses[v, 0, 3], poses[v, 1, 3], poses[v, 2, 3]
@@ -249,8 +252,8 @@ def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res
         dx = R[0, 0] * rays[j, 0] + R[0, 1] * rays[j, 1] + R[0, 2] * rays[j, 2]
         dy = R[1, 0] * rays[j, 0] + R[1, 1] * rays[j, 1] + R[1, 2] * rays[j, 2]
         dz = R[2, 0] * rays[j, 0] + R[2, 1] * rays[j, 1] + R[2, 2] * rays[j, 2]
-        d, k = _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, key_origin, table, block_free, res, vs,
-                            mean, precision, state, lo, hi, min_range, max_range, trunc_neg, layer_z, path, v)
+        d, k = _predict_ray(ox, oy, oz, dx, dy, dz, axz, ayz, azz, view, region, min_range, max_range, trunc_neg,
+                            path, v)
         if k == NO_RETURN or not min_range <= d <= max_range:
             continue
         depth[v, j] = d
@@ -259,10 +262,10 @@ def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res
     img_h, img_w = (int(params[5]), int(params[4])) if kind == PINHOLE else (1, n_rays)
     img = depth[v].reshape(img_h, img_w)
     for j in range(n_rays):
-        if corrected:  # else the map keeps eq. (7) as printed (factor 1)
+        if model.corrected:  # else the map keeps eq. (7) as printed (factor 1)
             factors[v, j], normals[v, j, 0], normals[v, j, 1], normals[v, j, 2] = surface_normal(
                 kind, params, img, j // img_w, j % img_w, focal(kind, params), vs,
-                incidence_floor, 0.0)  # noise-free
+                model.incidence_floor, 0.0)  # noise-free
     for j in range(n_rays):
         d = depth[v, j]
         if d != d:
@@ -298,36 +301,34 @@ def _depths_one(v, kind, params, rays, poses, key_origin, table, block_free, res
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def band_measurements(kind, params, poses, depth, factors, normals, img_h, img_w, blocks, num_blocks, out_offsets, block_lo,
-                      block_n,
-                      key_origin, table, res, vs, mean, precision, state, lo, hi, trunc_pos, trunc_neg, taper_eps,
-                      noise_coeff, depth_jump, prior_var_unknown, layer_z, keys_out, prior_out, meas_out):
+def band_measurements(kind, params, poses, depth, factors, normals, blocks, num_blocks, out_offsets, view, region,
+                      model, prior_var_unknown, out):
     """The predicted measurements of every view (eq. 14): each voxel of the view's
     blocks is associated with the predicted depth image exactly as the real
     integration associates it with a measured one (eq. 6-7, truncation band, taper of
     Sec. III-C).  Voxels seen free carry no SDF value and gain nothing; unseen voxels
     get the pseudo-prior variance ``prior_var_unknown`` (Sec. V).
 
-    View ``v`` writes from ``out_offsets[v]`` into ``keys_out`` (packed voxel index,
-    :func:`voxel_key`), ``prior_out`` (variance before the view) and ``meas_out``
-    (precision ``1 / (w zeta^2)``).  Returns per view the count written and the view's
+    View ``v`` writes from ``out_offsets[v]`` into ``out = (keys, prior, meas)``: the packed
+    voxel index (:func:`voxel_key`), the variance before the view and the measurement's
+    precision ``1 / (w zeta^2)``.  Returns per view the count written and the view's
     information on its own (eq. 21)."""
     n_views = poses.shape[0]
     count = np.zeros(n_views, dtype=np.int64)
     gain = np.zeros(n_views, dtype=np.float64)
     for v in prange(n_views):
-        count[v], gain[v] = _band_one(v, kind, params, poses, depth, factors, normals, img_h, img_w, blocks, num_blocks, out_offsets,
-                                      block_lo, block_n, key_origin, table, res, vs, mean, precision, state, lo, hi,
-                                      trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump, prior_var_unknown,
-                                      layer_z, keys_out, prior_out, meas_out)
+        count[v], gain[v] = _band_one(v, kind, params, poses, depth, factors, normals, blocks, num_blocks, out_offsets,
+                                      view, region, model, prior_var_unknown, out)
     return count, gain
 
 
 @njit(cache=True, error_model="numpy")
-def _band_one(v, kind, params, poses, depth, factors, normals, img_h, img_w, blocks, num_blocks, out_offsets, block_lo, block_n,
-              key_origin, table, res, vs, mean, precision, state, lo, hi, trunc_pos, trunc_neg, taper_eps,
-              noise_coeff, depth_jump, prior_var_unknown, layer_z, keys_out, prior_out, meas_out):
+def _band_one(v, kind, params, poses, depth, factors, normals, blocks, num_blocks, out_offsets, view, region, model,
+              prior_var_unknown, out):
     """View ``v`` of :func:`band_measurements`."""
+    key_origin, table, res, vs = view.key_origin, view.table, view.block_resolution, view.voxel_size
+    lo, hi, layer_z, block_lo, block_n = region
+    img_h, img_w = (int(params[5]), int(params[4])) if kind == PINHOLE else (1, depth.shape[1])
     R = poses[v, :3, :3]
     ox, oy, oz = poses[v, 0, 3], poses[v, 1, 3], poses[v, 2, 3]
     rot = np.ascontiguousarray(R.T)  # world to sensor: rot @ x + trans
@@ -338,6 +339,7 @@ def _band_one(v, kind, params, poses, depth, factors, normals, img_h, img_w, blo
     factor_img = factors[v].reshape(img_h, img_w)
     normal_img = normals[v].reshape(img_h, img_w, 3)
     half_voxel = 0.5 * vs if layer_z != layer_z else np.inf  # the slice's voxels are in the row's plane
+    frame = (R, ox, oy, oz, rot, trans, img, factor_img, normal_img, half_voxel)  # the view, for _band_block
     n = out_offsets[v]
     for bi in range(num_blocks[v]):
         b = blocks[v, bi]
@@ -357,11 +359,10 @@ def _band_one(v, kind, params, poses, depth, factors, normals, img_h, img_w, blo
         if layer_z == layer_z:  # the 2D slice: the block's voxels of the map's one layer
             lz = int(round(layer_z / vs)) - bz * res
             z_first, z_last = max(z_first, lz), min(z_last, lz + 1)
-        n = _band_block(kind, params, R, ox, oy, oz, rot, trans, img, factor_img, normal_img, half_voxel, bx, by, bz, slot, res,
-                        vs, x_first, x_last,
-                        y_first, y_last, z_first, z_last, precision, state, trunc_pos, trunc_neg, taper_eps,
-                        noise_coeff, depth_jump, prior_var_unknown, keys_out, prior_out, meas_out, n)
+        n = _band_block(kind, params, frame, bx, by, bz, slot, (x_first, x_last, y_first, y_last, z_first, z_last),
+                        view, model, prior_var_unknown, out, n)
     # The view's own information, eq. (21) for one step, summed over its measurements.
+    _, prior_out, meas_out = out
     g = 0.0
     for e in range(out_offsets[v], n):
         g += 0.5 * math.log1p(prior_out[e] * meas_out[e])
@@ -380,12 +381,18 @@ def pack(starts, counts, keys, prior, meas, dest, out_keys, out_prior, out_meas)
 
 
 @njit(cache=True, error_model="numpy")
-def _band_block(kind, params, R, ox, oy, oz, rot, trans, img, factor_img, normal_img, half_voxel, bx, by, bz, slot, res, vs, x0, x1, y0, y1, z0, z1,
-               precision, state, trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump, prior_var_unknown,
-               keys_out, prior_out, meas_out, n):
-    """The voxels ``[x0, x1) x [y0, y1) x [z0, z1)`` (local indices) of block ``(bx, by, bz)``
-    of :func:`_band_one`; writes from ``n`` and returns the new end.  The depth bounds
-    over the block's image footprint decide most voxels from their z-depth alone."""
+def _band_block(kind, params, frame, bx, by, bz, slot, box, view, model, prior_var_unknown, out, n):
+    """The voxels ``box = (x0, x1, y0, y1, z0, z1)`` (local indices, ``[x0, x1) x [y0, y1) x
+    [z0, z1)``) of block ``(bx, by, bz)`` at buffer ``slot`` of :func:`_band_one`, the view
+    ``frame = (R, ox, oy, oz, rot, trans, img, factor_img, normal_img, half_voxel)``; writes
+    from ``n`` and returns the new end.  The depth bounds over the block's image footprint
+    decide most voxels from their z-depth alone."""
+    R, ox, oy, oz, rot, trans, img, factor_img, normal_img, half_voxel = frame
+    x0, x1, y0, y1, z0, z1 = box
+    precision, state, res, vs = view.precision, view.state, view.block_resolution, view.voxel_size
+    trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump = (model.trunc_pos, model.trunc_neg, model.taper_eps,
+                                                                 model.noise_coeff, model.depth_jump)
+    keys_out, prior_out, meas_out = out
     if x0 >= x1 or y0 >= y1 or z0 >= z1:
         return n
     dmin, dmax, cmin = _footprint_depths(kind, params, rot, trans, img, factor_img, bx * res + x0, by * res + y0,

@@ -16,8 +16,7 @@ from .voxels import SEEN_FREE, TSDF, UNKNOWN, block_shift, block_slot, in_bounds
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def ball_known_free(points, radius, key_origin, table, block_free, res, vs, mean, state, lo, hi, layer_z, body, strict,
-                    beside):
+def ball_known_free(points, radius, view, lo, hi, layer_z, body, strict, beside):
     """Collision check of robot positions against the map (Sec. VI).
 
     A position ``p`` inside the bounds is admissible when every voxel of the robot's
@@ -57,19 +56,19 @@ def ball_known_free(points, radius, key_origin, table, block_free, res, vs, mean
     n = points.shape[0]
     out = np.zeros(n, dtype=np.bool_)
     planar = layer_z == layer_z
+    vs = view.voxel_size
     s = (0.5 * math.sqrt(2.0) if planar else 0.5 * math.sqrt(3.0)) * vs
     reach = radius + s
     need = radius + 2.0 * s * s / radius if strict else radius
     r = int(math.ceil(reach / vs))
     for q in prange(n):
-        out[q] = _ball_free_one(q, points, radius, key_origin, table, block_free, res, vs, mean, state, lo, hi,
-                                layer_z, r, reach, need, body, strict, beside)
+        out[q] = _ball_free_one(q, points, radius, view, lo, hi, layer_z, r, reach, need, body, strict, beside)
     return out
 
 
 @njit(cache=True, error_model="numpy")
-def _ball_free_one(q, points, radius, key_origin, table, block_free, res, vs, mean, state, lo, hi, layer_z, r,
-                   reach, need, body, strict, beside):
+def _ball_free_one(q, points, radius, view, lo, hi, layer_z, r, reach, need, body, strict, beside):
+    vs, mean, state = view.voxel_size, view.mean, view.state
     px, py, pz = points[q, 0], points[q, 1], points[q, 2]
     planar = layer_z == layer_z
     if planar:
@@ -79,8 +78,7 @@ def _ball_free_one(q, points, radius, key_origin, table, block_free, res, vs, me
     cx = int(round(px / vs))
     cy = int(round(py / vs))
     cz = int(round(pz / vs))
-    if not planar and _free_blocks(key_origin, table, block_free, res, cx - r - 1, cx + r + 1, cy - r - 1, cy + r + 1,
-                                   cz - r - 1, cz + r + 1):
+    if not planar and _free_blocks(view, cx - r - 1, cx + r + 1, cy - r - 1, cy + r + 1, cz - r - 1, cz + r + 1):
         return True  # the ball and the voxels beside it lie in blocks all seen free
     r2 = radius * radius
     reach2 = reach * reach
@@ -100,7 +98,7 @@ def _ball_free_one(q, points, radius, key_origin, table, block_free, res, vs, me
                 bz = 0.0 if planar else iz * vs - body[2]
                 if bx * bx + by * by + bz * bz <= r2:
                     continue  # the robot is standing there
-                idx = lookup(key_origin, table, res, ix, iy, iz)
+                idx = lookup(view, ix, iy, iz)
                 st = UNKNOWN if idx < 0 else state[idx]
                 if st == UNKNOWN:
                     if e2 <= r2:
@@ -113,7 +111,7 @@ def _ball_free_one(q, points, radius, key_origin, table, block_free, res, vs, me
                     # only the sign is trusted: the voxel must lie outside the needed radius.
                     if (mu + e < need) if mu > 0.0 else (e < need):
                         return False
-                elif strict and _beside_memo(beside, idx, key_origin, table, res, vs, mean, state, ix, iy, iz, planar):
+                elif strict and _beside_memo(beside, idx, view, ix, iy, iz, planar):
                     # Seen free, yet beside a voxel within a voxel of the surface: carved at a
                     # silhouette edge (a ray passing the edge took the far depth), so the surface
                     # may lie anywhere in its cell.  Only outside the reach does it pass.
@@ -122,54 +120,55 @@ def _ball_free_one(q, points, radius, key_origin, table, block_free, res, vs, me
 
 
 @njit(cache=True, error_model="numpy")
-def _free_blocks(key_origin, table, block_free, res, x0, x1, y0, y1, z0, z1):
+def _free_blocks(view, x0, x1, y0, y1, z0, z1):
     """Whether every block holding a voxel of ``[x0, x1] x [y0, y1] x [z0, z1]`` exists and is
     all seen free."""
-    sh = block_shift(res)
+    sh = block_shift(view.block_resolution)
     for bx in range(x0 >> sh, (x1 >> sh) + 1):
         for by in range(y0 >> sh, (y1 >> sh) + 1):
             for bz in range(z0 >> sh, (z1 >> sh) + 1):
-                slot = block_slot(key_origin, table, res, bx << sh, by << sh, bz << sh)
-                if slot < 0 or not block_free[slot]:
+                slot = block_slot(view, bx << sh, by << sh, bz << sh)
+                if slot < 0 or not view.block_free[slot]:
                     return False
     return True
 
 
 @njit(cache=True, error_model="numpy")
-def _beside_memo(beside, idx, key_origin, table, res, vs, mean, state, ix, iy, iz, planar):
+def _beside_memo(beside, idx, view, ix, iy, iz, planar):
     """:func:`beside_surface` of voxel ``idx`` through the view's memo ``beside``."""
     known = beside[idx]
     if known == 0:
-        known = 2 if beside_surface(key_origin, table, res, vs, mean, state, ix, iy, iz, planar) else 1
+        known = 2 if beside_surface(view, ix, iy, iz, planar) else 1
         beside[idx] = known
     return known == 2
 
 
 @njit(cache=True, error_model="numpy")
-def beside_surface(key_origin, table, res, vs, mean, state, ix, iy, iz, planar):
+def beside_surface(view, ix, iy, iz, planar):
     """Whether a face neighbour of voxel ``(ix, iy, iz)`` is a TSDF voxel whose mean is
     within one voxel of the surface (``|mu| < vs``); in the 2D slice, the four neighbours of
     its layer.  A voxel seen free lies more than ``trunc_pos`` in front of every surface
     along the rays through it; next to such a neighbour it cannot, unless a ray passed an
     edge (projective association, eq. 6)."""
+    vs, mean, state = view.voxel_size, view.mean, view.state
     for k in range(4 if planar else 6):
         dx = 1 if k == 0 else (-1 if k == 1 else 0)
         dy = 1 if k == 2 else (-1 if k == 3 else 0)
         dz = 1 if k == 4 else (-1 if k == 5 else 0)
-        idx = lookup(key_origin, table, res, ix + dx, iy + dy, iz + dz)
+        idx = lookup(view, ix + dx, iy + dy, iz + dz)
         if idx >= 0 and state[idx] == TSDF and abs(mean[idx]) < vs:
             return True
     return False
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def near_tsdf(points, tolerance, key_origin, table, res, vs, state):
+def near_tsdf(points, tolerance, view):
     """Whether a TSDF voxel centre lies within ``tolerance`` of each point (N, 3)
     (evaluation: the 3D coverage of :mod:`volexplore.coverage`).  The candidate voxels are
     visited nearest first, so that a covered point stops after a few look-ups."""
     n = points.shape[0]
     out = np.zeros(n, dtype=np.bool_)
-    r = int(math.ceil(tolerance / vs + 0.5))
+    r = int(math.ceil(tolerance / view.voxel_size + 0.5))
     side = 2 * r + 1
     offsets = np.empty((side ** 3, 3), dtype=np.int64)
     d2 = np.empty(side ** 3, dtype=np.int64)
@@ -182,12 +181,13 @@ def near_tsdf(points, tolerance, key_origin, table, res, vs, state):
                 k += 1
     offsets = offsets[np.argsort(d2, kind="mergesort")]
     for q in prange(n):
-        out[q] = _near_tsdf_one(q, points, tolerance, key_origin, table, res, vs, state, offsets)
+        out[q] = _near_tsdf_one(q, points, tolerance, view, offsets)
     return out
 
 
 @njit(cache=True, error_model="numpy")
-def _near_tsdf_one(q, points, tolerance, key_origin, table, res, vs, state, offsets):
+def _near_tsdf_one(q, points, tolerance, view, offsets):
+    vs, state = view.voxel_size, view.state
     px, py, pz = points[q, 0], points[q, 1], points[q, 2]
     cx = int(round(px / vs))
     cy = int(round(py / vs))
@@ -200,20 +200,21 @@ def _near_tsdf_one(q, points, tolerance, key_origin, table, res, vs, state, offs
         ez = iz * vs - pz
         if ex * ex + ey * ey + ez * ez > t2:
             continue
-        idx = lookup(key_origin, table, res, ix, iy, iz)
+        idx = lookup(view, ix, iy, iz)
         if idx >= 0 and state[idx] == TSDF:
             return True
     return False
 
 
 @njit(cache=True, error_model="numpy")
-def frontier_keys(key_origin, table, block_free, res, vs, state, lo, hi, planar):
+def frontier_keys(view, lo, hi, planar):
     """Packed keys (:func:`voxel_key`, with repeats) of the unseen voxels inside the
     bounds that are face-adjacent to a seen-free voxel: the frontiers of Sec. V.  With
     ``planar`` (the 2D slice) only in-layer neighbours count.  Blocks whose voxels and
     face neighbours all lie outside the bounds are skipped, in a block all seen free
     (``block_free``) only the voxels on its faces can have an unseen neighbour, and a
     neighbour inside the same block is read without a look-up."""
+    key_origin, table, block_free, _, _, state, res, vs = view
     out = np.empty(1024, dtype=np.int64)
     n = 0
     m = res - 1
@@ -251,7 +252,7 @@ def frontier_keys(key_origin, table, block_free, res, vs, state, lo, hi, planar)
                         if 0 <= kx < res and 0 <= ky < res and 0 <= kz < res:
                             idx = base + (kz * res + ky) * res + kx  # in the same block
                         else:
-                            idx = lookup(key_origin, table, res, jx, jy, jz)
+                            idx = lookup(view, jx, jy, jz)
                         if idx >= 0 and state[idx] != UNKNOWN:
                             continue
                         if n == out.shape[0]:
@@ -264,8 +265,7 @@ def frontier_keys(key_origin, table, block_free, res, vs, state, lo, hi, planar)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def visible_unknown(kind, params, poses, min_range, max_range, key_origin, table, res, vs, mean, state, lo, hi,
-                    layer_z, stride):
+def visible_unknown(kind, params, poses, min_range, max_range, view, lo, hi, layer_z, stride):
     """The volumetric gain of next-best-view planning (Bircher et al. 2016): for each view
     (world from sensor, (V, 4, 4)), the number of unknown voxels inside the bounds whose
     centre lies in the sensor's field of view (:func:`project`) at a z-depth in
@@ -278,14 +278,13 @@ def visible_unknown(kind, params, poses, min_range, max_range, key_origin, table
     n = poses.shape[0]
     out = np.zeros(n)
     for v in prange(n):
-        out[v] = _visible_unknown_one(v, kind, params, poses, min_range, max_range, key_origin, table, res, vs,
-                                      mean, state, lo, hi, layer_z, stride)
+        out[v] = _visible_unknown_one(v, kind, params, poses, min_range, max_range, view, lo, hi, layer_z, stride)
     return out
 
 
 @njit(cache=True, error_model="numpy")
-def _visible_unknown_one(v, kind, params, poses, min_range, max_range, key_origin, table, res, vs, mean, state,
-                         lo, hi, layer_z, stride):
+def _visible_unknown_one(v, kind, params, poses, min_range, max_range, view, lo, hi, layer_z, stride):
+    vs, state = view.voxel_size, view.state
     planar = layer_z == layer_z
     R = poses[v, :3, :3]
     ox, oy, oz = poses[v, 0, 3], poses[v, 1, 3], poses[v, 2, 3]
@@ -317,19 +316,20 @@ def _visible_unknown_one(v, kind, params, poses, min_range, max_range, key_origi
                 if not ok:
                     continue
                 # Unknown: no block, or never observed.
-                idx = lookup(key_origin, table, res, ix, iy, iz)
+                idx = lookup(view, ix, iy, iz)
                 if idx >= 0 and state[idx] != UNKNOWN:
                     continue
-                if not _hidden(ox, oy, oz, dx, dy, dz, ix, iy, iz, planar, key_origin, table, res, vs, mean, state):
+                if not _hidden(ox, oy, oz, dx, dy, dz, ix, iy, iz, planar, view):
                     count += 1
     return count * float(stride) ** (2 if planar else 3)
 
 
 @njit(cache=True, error_model="numpy")
-def _hidden(ox, oy, oz, dx, dy, dz, ix, iy, iz, planar, key_origin, table, res, vs, mean, state):
+def _hidden(ox, oy, oz, dx, dy, dz, ix, iy, iz, planar, view):
     """Whether an occupied voxel (a TSDF voxel with mean <= 0, behind a surface) lies on the
     line of sight from ``(ox, oy, oz)`` to the voxel ``(ix, iy, iz)`` at offset ``(dx, dy,
     dz)``: samples every half voxel, the voxel itself left out (planar: in its layer)."""
+    vs, mean, state = view.voxel_size, view.mean, view.state
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
     steps = int(math.ceil(dist / (0.5 * vs)))
     for k in range(1, steps):
@@ -339,19 +339,20 @@ def _hidden(ox, oy, oz, dx, dy, dz, ix, iy, iz, planar, key_origin, table, res, 
         jz = iz if planar else int(round((oz + t * dz) / vs))
         if jx == ix and jy == iy and jz == iz:
             continue
-        j = lookup(key_origin, table, res, jx, jy, jz)
+        j = lookup(view, jx, jy, jz)
         if j >= 0 and state[j] == TSDF and mean[j] <= 0.0:
             return True
     return False
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def visible_targets(origins, targets, min_range, max_range, slope, key_origin, table, res, vs, mean, state, planar):
+def visible_targets(origins, targets, min_range, max_range, slope, view, planar):
     """For each origin (V, 3), how many of the voxels whose centres are ``targets`` (T, 3) a
     level turn in place there sees: at a horizontal distance in ``[min_range, max_range]``,
     inside the vertical half field of view (``|dz| <= slope * distance``; planar: the slice,
     no elevation) and with a line of sight that crosses no occupied voxel (:func:`_hidden`;
     unknown voxels do not block it, the optimistic rule of NBVP and FUEL)."""
+    vs = view.voxel_size
     n = origins.shape[0]
     out = np.zeros(n, dtype=np.int64)
     for v in prange(n):
@@ -366,7 +367,7 @@ def visible_targets(origins, targets, min_range, max_range, slope, key_origin, t
             h = math.sqrt(dx * dx + dy * dy)
             if h < min_range or h > max_range or abs(dz) > slope * h:
                 continue
-            if not _hidden(ox, oy, oz, dx, dy, dz, ix, iy, iz, planar, key_origin, table, res, vs, mean, state):
+            if not _hidden(ox, oy, oz, dx, dy, dz, ix, iy, iz, planar, view):
                 count += 1
         out[v] = count
     return out

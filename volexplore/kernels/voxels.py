@@ -8,6 +8,8 @@ index of voxel ``(x, y, z)`` in its block is ``slot * res^3 + z * res^2 + y * re
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -47,10 +49,38 @@ def block_shift(res):
     return k
 
 
+class MapView(NamedTuple):
+    """A read-only snapshot of the map, as every kernel reads it: a dense table from block
+    coordinates to buffer slots over the allocated blocks' bounding box, and the flat voxel
+    buffers (the layout above).  Kernels take it whole (``view``) and unpack what they use."""
+
+    key_origin: np.ndarray  #: (3,) int64: block coordinates of ``table[0, 0, 0]``
+    table: np.ndarray  #: (nx, ny, nz) int64: buffer slot, or -1 where no block exists
+    block_free: np.ndarray  #: (capacity,) bool: every voxel of the slot's block is seen free
+    mean: np.ndarray  #: (capacity * res^3,) float32: the SDF means mu (eq. 10)
+    precision: np.ndarray  #: (capacity * res^3,) float32: the precisions 1 / sigma^2 (eq. 11)
+    state: np.ndarray  #: (capacity * res^3,) uint8: UNKNOWN, SEEN_FREE or TSDF
+    block_resolution: int  #: voxels per block edge (a power of two)
+    voxel_size: float  #: m
+
+
+class Region(NamedTuple):
+    """Where the planner looks (world frame): the exploration bounds, the 2D slice's layer
+    height (NaN in 3D), and the box of blocks that covers the bounds (block coordinates
+    ``block_lo + [0, block_n)``)."""
+
+    lo: np.ndarray  #: (3,) float64, m
+    hi: np.ndarray  #: (3,) float64, m
+    layer_z: float  #: the slice's voxel layer, m; NaN: 3D
+    block_lo: np.ndarray  #: (3,) int64
+    block_n: np.ndarray  #: (3,) int64
+
+
 @njit(cache=True, inline="always", error_model="numpy")
-def block_slot(key_origin, table, res, ix, iy, iz):
-    """Buffer slot of the block holding voxel (ix, iy, iz), or -1 where it does not exist."""
-    sh = block_shift(res)
+def block_slot(view, ix, iy, iz):
+    """Buffer slot of the block holding voxel (ix, iy, iz) of ``view``, or -1 where it does not exist."""
+    table, key_origin = view.table, view.key_origin
+    sh = block_shift(view.block_resolution)
     tx = (ix >> sh) - key_origin[0]  # arithmetic shift: floor division by res
     ty = (iy >> sh) - key_origin[1]
     tz = (iz >> sh) - key_origin[2]
@@ -60,11 +90,12 @@ def block_slot(key_origin, table, res, ix, iy, iz):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def lookup(key_origin, table, res, ix, iy, iz):
-    """Flat buffer index of voxel (ix, iy, iz), or -1 where its block does not exist."""
-    buf = block_slot(key_origin, table, res, ix, iy, iz)
+def lookup(view, ix, iy, iz):
+    """Flat buffer index of voxel (ix, iy, iz) of ``view``, or -1 where its block does not exist."""
+    buf = block_slot(view, ix, iy, iz)
     if buf < 0:
         return -1
+    res = view.block_resolution
     m = res - 1
     return ((buf * res + (iz & m)) * res + (iy & m)) * res + (ix & m)
 
