@@ -236,7 +236,7 @@ def test_write_report_2d(run2d, tmp_path):
     check_png(files["snapshots"], 800, 400)
     summary = json.loads(files["summary_json"].read_text())
     last = metrics_at(19)
-    assert summary["steps"] == 20
+    assert summary["steps"] == 19  # motions: step 0 is the start, as in a run's summary
     assert summary["sim_time_s"] == pytest.approx(sim_time_at(19))
     assert summary["coverage"] == last["coverage"]
     assert summary["entropy"] == last["entropy"]
@@ -245,7 +245,7 @@ def test_write_report_2d(run2d, tmp_path):
     assert summary["seen_cells"] == int(last["seen_cells"])
     assert summary["median_plan_time_s"] == pytest.approx(np.median([metrics_at(k)["plan_time_s"] for k in range(20)]))
     md = files["summary_md"].read_text()
-    assert "| Steps | 20 |" in md and f"{int(last['seen_cells'])}" in md
+    assert "| Steps (an exploration's motions; a sequence's frames) | 19 |" in md and f"{int(last['seen_cells'])}" in md
 
 
 def test_write_report_3d(run3d, tmp_path):
@@ -253,7 +253,21 @@ def test_write_report_3d(run3d, tmp_path):
     assert set(files) == {"fig5", "coverage", "topdown", "summary_md", "summary_json"}
     for key in ("fig5", "coverage", "topdown"):
         check_png(files[key])
-    assert json.loads(files["summary_json"].read_text())["steps"] == 12
+    assert json.loads(files["summary_json"].read_text())["steps"] == 11
+
+
+def test_the_report_counts_an_explorations_motions_and_a_sequences_frames(tmp_path):
+    """An exploration's step 0 is its start (the first reading, before any motion): the
+    report's step count is its run summary's, the last step's index.  A sequence's records
+    (``volexplore map``, config ``command = "map"``) are its frames, all counted."""
+    from volexplore.report import summarize
+
+    for config, expected in (({"command": "map"}, 5), (CONFIG_3D, 4)):
+        path = tmp_path / f"{expected}.rrd"
+        with Recorder(path, config=config, two_d=False) as rec:
+            for k in range(5):
+                rec.log_step(k, sim_time_at(k), metrics=metrics_at(k))
+        assert summarize(read_recording(path))["steps"] == expected
 
 
 def test_recordings_stay_small(run2d, run3d):

@@ -378,10 +378,13 @@ def summarize(rec: Recording) -> dict[str, Any]:
     plan = rec.metrics.get("plan_time_s")
     plan_vals = plan.values[np.isfinite(plan.values)] if plan is not None else np.zeros(0)
     tsdf, seen = _last(rec, "tsdf_cells"), _last(rec, "seen_cells")
+    sequence = rec.config.get("command") == "map"  # a sequence's records are its frames, from 0
     return {
         "recording": str(rec.path),
         "complete": rec.complete,
-        "steps": int(len(steps)),
+        # an exploration's motions (its step 0 is the start, before the first motion), as its
+        # run summary counts them; a sequence's frames
+        "steps": int(len(steps)) if sequence else int(steps[-1]),
         "last_step": int(steps[-1]),
         "sim_time_s": float(times.max()) if len(times) else None,
         "coverage": _last(rec, "coverage"),
@@ -399,7 +402,7 @@ def summarize(rec: Recording) -> dict[str, Any]:
 
 
 _SUMMARY_ROWS = [
-    ("steps", "Steps", "", "{:d}"),
+    ("steps", "Steps (an exploration's motions; a sequence's frames)", "", "{:d}"),
     ("sim_time_s", "Simulated time", "s", "{:.1f}"),
     ("coverage", "Coverage (final)", "", "{:.4f}"),
     ("entropy", "Entropy sum over TSDF cells (final)", "nats", "{:.6g}"),
