@@ -361,12 +361,12 @@ def test_a_stall_holds_the_global_layer_until_its_visit_ends():
 
     class GlobalLayer:  # counts a try at the given calls (the visit ends there)
         def __init__(self, ends_at):
-            self.tries, self.calls, self.ends_at, self.goal = np.zeros(4, dtype=np.int64), 0, ends_at, None
+            self.visits, self.calls, self.ends_at, self.goal = 0, 0, ends_at, None
 
         def plan(self, T):
             self.calls += 1
             if self.calls in self.ends_at:
-                self.tries[0] += 1
+                self.visits += 1
             return plan_with("global", 10.0)
 
         def interrupt(self):
@@ -570,10 +570,17 @@ def test_a_cluster_with_no_reachable_cell_in_its_footprint_is_visited_from_withi
     robot = here.root
     turns = [goals.plan(robot) for _ in range(8)]  # 8 x 0.8 rad: a full turn
     assert all(p.first_step is not None and p.first_step.length == 0.0 for p in turns)
-    assert (goals.tries[tuple(cells[on_island].T)] == 1).all()  # the whole cluster: one try
-    assert goals.plan(robot).stop_reason == "no frontier cluster left"  # looked around here: the other tries
+    assert (goals.far_tries[tuple(cells[on_island].T)] == 1).all()  # the whole cluster: one try from afar
+    assert not goals.tries[tuple(cells[on_island].T)].any()
+    # Looked around here: the other tries at once, and the cluster is given up on from afar ...
+    assert goals.plan(robot).stop_reason == "no reachable frontier cluster left"
     assert goals.given_up == [(int(mask.sum()), "at a viewpoint within the sensor's range where the robot has "
-                                                "looked around")]
+                                                "looked around (from afar)")]
+    assert (goals.far_tries[tuple(cells[on_island].T)] == config.frontier_planner.max_tries).all()
+    # ... not from its footprint: once a way there opens (a corridor of free space), its goal again.
+    tsdf.mark_free(np.stack([np.linspace(-1.9, -0.6, 27), np.zeros(27), np.full(27, 0.5)], axis=1), 0.3)
+    plan = goals.plan(robot)
+    assert plan.first_step is not None and goals.goal.target[:, 0].min() < -1.5
 
 
 def test_the_progress_term_lets_the_tree_drive_towards_the_global_goal():
@@ -592,7 +599,7 @@ def test_the_progress_term_lets_the_tree_drive_towards_the_global_goal():
         return Plan(step, value, path, path, np.array([-1, 0]), np.zeros(2), 3, 0, 0.0, 0.0, 2, np.array([-1, 0]))
 
     class GlobalLayer:  # drives towards x = 5 m: progress is how much a pose's x exceeds the root's
-        tries, goal = np.zeros(4, dtype=np.int64), None
+        visits, goal = 0, None
         drive_distance = np.zeros(1)
 
         def plan(self, T):

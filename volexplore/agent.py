@@ -181,12 +181,12 @@ class Agent:
     def _global_step(self, T_world_body: np.ndarray, stalled: bool) -> Plan:
         """The global layer's plan from ``T_world_body``; a hand-over by a stall starts a hold
         (``frontier.hold_visit``), which ends with the visit (a try counted) or with no step."""
-        tries = int(self.global_goals.tries.sum())
+        tries = self.global_goals.visits
         if stalled and self._held_at is None and mode_default(self.config.frontier.hold_visit,
                                                              "frontier.hold_visit", self.planar):
             self._held_at = tries
         goal = self.global_goals.plan(T_world_body)
-        if goal.first_step is None or int(self.global_goals.tries.sum()) != tries:
+        if goal.first_step is None or self.global_goals.visits != tries:
             self._held_at = None  # the visit ended (or none began): the tree may choose again
         return goal
 
@@ -230,7 +230,7 @@ class Agent:
         counted since, ``frontier.hold_visit``): the map that its drive grows does not hand the
         motion back to the tree, which would re-view what it stalled on (the office, seed 0:
         the tree took the motion back after 4-11 steps each time, nine times in 240 steps)."""
-        return self._held_at is not None and int(self.global_goals.tries.sum()) == self._held_at
+        return self._held_at is not None and self.global_goals.visits == self._held_at
 
     def stalled(self) -> bool:
         """The map's seen cells grew by less than ``frontier.stall_gain`` (a fraction) over

@@ -314,6 +314,9 @@ class FrontierPlanner:
                                   tree.clearance, tree.planar)
         self._sight = self.grid.sight(config.reach, tree.predictor.sensor)  # offsets a look-around sees
         self.tries = np.zeros(self.grid.shape, dtype=np.int64)  #: tries at the clusters with voxels in each cell
+        #: tries from viewpoints within the sensor's range (:meth:`_seeing_in_range`), kept apart:
+        #: a cluster given up on from afar is still a goal once its footprint is reachable
+        self.far_tries = np.zeros(self.grid.shape, dtype=np.int64)
         self._turns: list[MotionPrimitive] = []  # the look-around on arrival still to execute
         self._escaping: list[MotionPrimitive] = []  # the rest of the way on that _escape found
         # the finer tree that looks for a way out where the drive's tree gets no closer
@@ -327,8 +330,9 @@ class FrontierPlanner:
         self._closest = math.inf  # the nearest the drive to the target has come (cells)
         self._no_progress = 0
         self._target_size = 0.0  # its frontier voxels when the robot arrived
-        # what the look-around under way tries, and the reason kept where that gives it up
-        self._visit: tuple[np.ndarray, str] = (self._target, "")
+        # what the look-around under way tries, the reason kept where that gives it up, and
+        # whether it looks from afar (the try counts in far_tries)
+        self._visit: tuple[np.ndarray, str, bool] = (self._target, "", False)
         self._looked = np.zeros(self.grid.shape, dtype=bool)  # the cells of past look-arounds
         self.driven = np.zeros(self.grid.shape, dtype=bool)  #: the cells of the robot's own path
         self._closed = np.zeros(self.grid.shape, dtype=bool)  # cells a stalled drive could not enter
@@ -365,7 +369,8 @@ class FrontierPlanner:
             if not self._turns:
                 cell = self.grid.cells(root[:3, 3])[0]
                 self._looked[tuple(cell)] = True
-                self._tried(*self._visit)
+                part, reason, far = self._visit
+                self._tried(part, reason, far=far)
             return self._in_place(root, step, self._target_size, t_start)
         # Follow the way out that the finer tree found, while its next motion stays admissible.
         if self._escaping:
@@ -425,7 +430,7 @@ class FrontierPlanner:
         # way is closed (reopened first: a visit from afar tries the whole cluster).
         tiers = ("footprint", "small") if self.config.min_reveal > 0 else ("footprint",)
         for tier in tiers if self._closed.any() else tiers + ("range",):
-            while candidates := self._candidates(frontiers, cells, labels, small=tier == "small"):
+            while candidates := self._candidates(frontiers, cells, labels, small=tier == "small", far=tier == "range"):
                 step, tried = self._visit_nearest(candidates, here, tier)
                 if step is not None:
                     return step
@@ -460,9 +465,12 @@ class FrontierPlanner:
         clusters of ``min_cluster`` voxels whose footprint has no cell the robot can reach,
         their goal the reachable cells within the sensor's range that see them
         (:meth:`_seeing_in_range`): a visit there is a try at the whole cluster (the
-        footprint of the cell the robot looks around at need not cover it)."""
+        footprint of the cell the robot looks around at need not cover it), counted apart
+        (:attr:`far_tries`), so that a cluster given up on from afar is still a goal once
+        its footprint is reachable."""
         c = self.config
-        tries = int(self.tries.sum())
+        tries = self.visits
+        far = tier == "range"
         ranked = []
         for mine, voxels in candidates:
             mask = np.zeros(self.grid.shape, dtype=bool)
@@ -497,9 +505,9 @@ class FrontierPlanner:
                 part, where = (mask, "a viewpoint within the sensor's range") if tier == "range" \
                     else (mask & here.seen, "a viewpoint")
                 if not c.look_around or (self._looked & here.around).any():
-                    self._tried(part, f"at {where} where the robot has looked around")
+                    self._tried(part, f"at {where} where the robot has looked around", far=far)
                     continue
-                self._visit = (part, f"looked around at {where}, it stays")
+                self._visit = (part, f"looked around at {where}, it stays", far)
                 self._target_size = float(size)
                 self._show(mask, goal)
                 self._turns = full_turn(self.primitives)
@@ -538,7 +546,7 @@ class FrontierPlanner:
                     return self._in_place(here.root, way[0], float(size), here.t_start), True
             if best == 0 or stalled:
                 # unreached: the robot cannot move, or the drive stalled
-                self._tried(mask, "the drive to it stalled" if stalled else "no motion gets closer to it")
+                self._tried(mask, "the drive to it stalled" if stalled else "no motion gets closer to it", far=far)
                 self._closest, self._no_progress = math.inf, 0
                 self._recent.clear()
                 continue
@@ -547,7 +555,7 @@ class FrontierPlanner:
             self._show(mask, goal)
             self.drive_distance = dist
             return self._plan(here.node_poses, here.parent, here.prim, best, step, float(size), here.t_start), True
-        return None, int(self.tries.sum()) > tries
+        return None, self.visits > tries
 
     def progress(self, node_poses: np.ndarray) -> np.ndarray | None:
         """How much nearer (m, along the wavefront) each of ``node_poses`` (N, 4, 4, world from
@@ -652,14 +660,17 @@ class FrontierPlanner:
         return [ranked[k - 1] for k in order]
 
     def _candidates(self, frontiers: np.ndarray, cells: np.ndarray, labels: np.ndarray,
-                    small: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
+                    small: bool = False, far: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
         """The wavefront cells and the centres of each cluster's voxels not yet given up on
         (``frontiers`` (N, 3), their ``cells`` and cluster ``labels``), for the clusters
-        with at least ``min_cluster`` such voxels (``small``: with some, but fewer)."""
+        with at least ``min_cluster`` such voxels (``small``: with some, but fewer; ``far``:
+        not given up on from afar either, :attr:`far_tries`)."""
         out = []
         for k in range(int(labels.max()) + 1 if len(labels) else 0):
             mine = np.flatnonzero(labels == k)
             live = mine[self.tries[tuple(cells[mine].T)] < self.config.max_tries]
+            if far:
+                live = live[self.far_tries[tuple(cells[live].T)] < self.config.max_tries]
             if (0 < len(live) < self.config.min_cluster) if small else len(live) >= self.config.min_cluster:
                 out.append((cells[live], frontiers[live]))
         return out
@@ -819,18 +830,25 @@ class FrontierPlanner:
         if self.grid.planar:
             self.goal.target[:, 2] = self.goal.viewpoints[:, 2] = self._last_position[2]
 
-    def _tried(self, mask: np.ndarray, reason: str, give_up: bool = False) -> None:
+    @property
+    def visits(self) -> int:
+        """The tries counted so far, from footprints and from afar: it grows when a visit
+        ends (the agent's clock of the global layer's visits)."""
+        return int(self.tries.sum() + self.far_tries.sum())
+
+    def _tried(self, mask: np.ndarray, reason: str, give_up: bool = False, far: bool = False) -> None:
         """One try at the clusters with voxels in ``mask``'s cells (``give_up``: all of
-        them at once); cells that reach ``max_tries`` are given up on, and the reason is
-        kept (:attr:`given_up`)."""
-        done = self.tries >= self.config.max_tries
+        them at once; ``far``: a try from afar, :attr:`far_tries`); cells that reach
+        ``max_tries`` are given up on, and the reason is kept (:attr:`given_up`)."""
+        tries = self.far_tries if far else self.tries
+        done = tries >= self.config.max_tries
         if give_up:
-            self.tries[mask] = np.maximum(self.tries[mask], self.config.max_tries)
+            tries[mask] = np.maximum(tries[mask], self.config.max_tries)
         else:
-            self.tries[mask] += 1
-        newly = mask & ~done & (self.tries >= self.config.max_tries)
+            tries[mask] += 1
+        newly = mask & ~done & (tries >= self.config.max_tries)
         if newly.any():
-            self.given_up.append((int(newly.sum()), reason))
+            self.given_up.append((int(newly.sum()), reason + (" (from afar)" if far else "")))
 
     def _seen_from(self, cell: np.ndarray) -> np.ndarray:
         """The cells a look-around at ``cell`` sees: the part of a cluster a visit there tried."""
