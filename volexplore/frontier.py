@@ -285,7 +285,9 @@ class FrontierPlanner:
     cluster of ``min_cluster`` voxels with no reachable cell in its footprint is a goal from
     the reachable cells within the sensor's range that see ``min_cluster`` of its voxels by
     that ray cast (:meth:`_seeing_in_range`); a visit there is a try at the whole cluster,
-    and a cluster that no reachable cell sees waits (the map may open a way to it).
+    counted apart (:attr:`far_tries`: given up on from afar, it is still a goal once its
+    footprint is reachable), and a cluster that no reachable cell sees waits (the map may
+    open a way to it).
     After tries, the candidates
     are ranked again in the same replan (the far part of a cluster tried around the robot
     is still one).  With no candidate left, or none reachable, the plan has no first step
