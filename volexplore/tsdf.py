@@ -267,7 +267,8 @@ class GaussianTSDF:
         if len(buf):
             blocks = state.reshape(-1, self.block_resolution ** 3)[buf]
             block_free[buf] = np.all(blocks == VoxelState.SEEN_FREE, axis=1)
-        return MapView(origin, table, block_free, mean, precision, state, int(self.block_resolution), float(self.voxel_size))
+        return MapView(origin, table, block_free, mean, precision, state, int(self.block_resolution),
+                       float(self.voxel_size))
 
     def mark_free(self, centres: np.ndarray, radius: float) -> None:
         """Mark every unknown voxel within ``radius`` of ``centres`` (N, 3) as seen free.
