@@ -4,7 +4,7 @@ import numpy as np
 
 import volexplore as vx
 from volexplore.config import Config
-from volexplore.frontier import build_global_goals, wavefront
+from volexplore.frontier import FrontierPlanner, build_global_goals, wavefront
 from volexplore.predictor import MeasurementPredictor
 from volexplore.robot import T_BODY_CAMERA, differential_drive_primitives
 from volexplore.se3 import pose_from_xyz_yaw
@@ -581,6 +581,17 @@ def test_a_cluster_with_no_reachable_cell_in_its_footprint_is_visited_from_withi
     tsdf.mark_free(np.stack([np.linspace(-1.9, -0.6, 27), np.zeros(27), np.full(27, 0.5)], axis=1), 0.3)
     plan = goals.plan(robot)
     assert plan.first_step is not None and goals.goal.target[:, 0].min() < -1.5
+    # Off (``frontier.range_viewpoints = false``; the ``frontier`` baseline, Yamauchi's, has no
+    # such tier): the cluster is no goal, and nothing is reachable.
+    from volexplore.config import config_from_dict
+
+    tsdf = _walled_map()
+    tsdf.mark_free(np.array([[-2.2, 0.0, 0.5]]), 0.3)
+    _, pred, prims, _, _ = _walled_layer(tsdf)
+    off = build_global_goals(config_from_dict({"frontier": {"range_viewpoints": False}}), pred, prims, planar=True)
+    off.tries[tuple(cells[~on_island].T)] = config.frontier_planner.max_tries
+    assert off.plan(robot).stop_reason == "no reachable frontier cluster left"
+    assert not FrontierPlanner(config.frontier_planner, off.tree, 1000).range_viewpoints
 
 
 def test_the_progress_term_lets_the_tree_drive_towards_the_global_goal():

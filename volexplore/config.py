@@ -73,6 +73,9 @@ MODE_DEFAULTS = {
     # 96.6 % against 97.6 and 96.3 %), so 2D keeps the sight footprint alone (README, "Global
     # exploration").
     "frontier.ray_cast_viewpoints": {"2d": False, "3d": True},
+    # The global layer's last tier, viewpoints within the sensor's range for the clusters whose
+    # footprint the robot cannot reach (README, "Global exploration").
+    "frontier.range_viewpoints": {"2d": True, "3d": True},
 }
 
 
@@ -250,6 +253,11 @@ class FrontierConfig:
     #: cells the robot cannot reach see it, its reachable footprint cells), and a cluster that
     #: no known-free cell sees is given up on at once; default: see MODE_DEFAULTS
     ray_cast_viewpoints: bool | None = None
+    #: once no cluster is reachable by its sight footprint, one whose footprint holds no cell
+    #: the robot can reach is a goal from the reachable cells within the sensor's range that see
+    #: it by that ray cast (FUEL's viewpoints over the range; tries from there counted apart);
+    #: default: see MODE_DEFAULTS
+    range_viewpoints: bool | None = None
     #: nats per metre: while the global layer drives towards a cluster, the tree plans anyway
     #: and each node's value gains this much per metre it stands nearer the cluster's
     #: viewpoints along the wavefront than the robot; the tree's step is taken where its best

@@ -300,7 +300,7 @@ class FrontierPlanner:
     uses_global_goals = False
 
     def __init__(self, config: FrontierPlannerConfig, tree: PrimitiveTree, max_nodes: int,
-                 order: str = "nearest", ray_cast_viewpoints: bool = False) -> None:
+                 order: str = "nearest", ray_cast_viewpoints: bool = False, range_viewpoints: bool = False) -> None:
         self.config = config
         #: "nearest": the nearest cluster first (Yamauchi); "tour": the first of the shortest
         #: open tour through all clusters (:meth:`_tour`, after FUEL)
@@ -308,6 +308,9 @@ class FrontierPlanner:
         #: a viewpoint is a cell from which a ray cast through the map sees enough of its
         #: cluster (:meth:`_seeing`); a cluster that none sees is given up on at once
         self.ray_cast_viewpoints = ray_cast_viewpoints
+        #: the last tier: clusters whose footprint holds no reachable cell, from the reachable
+        #: cells within the sensor's range that see them (:meth:`_seeing_in_range`)
+        self.range_viewpoints = range_viewpoints
         self.tree = tree
         self.primitives = tree.primitives
         self.predictor = tree.predictor
@@ -431,7 +434,7 @@ class FrontierPlanner:
         # cells within the sensor's range that see them (:meth:`_seeing_in_range`), once no
         # way is closed (reopened first: a visit from afar tries the whole cluster).
         tiers = ("footprint", "small") if self.config.min_reveal > 0 else ("footprint",)
-        for tier in tiers if self._closed.any() else tiers + ("range",):
+        for tier in tiers if self._closed.any() or not self.range_viewpoints else tiers + ("range",):
             while candidates := self._candidates(frontiers, cells, labels, small=tier == "small", far=tier == "range"):
                 step, tried = self._visit_nearest(candidates, here, tier)
                 if step is not None:
@@ -966,4 +969,6 @@ def build_global_goals(config: Config, predictor: MeasurementPredictor, primitiv
     return FrontierPlanner(config.frontier_planner, tree, config.planner.max_nodes,
                            order=mode_default(config.frontier.order, "frontier.order", planar),
                            ray_cast_viewpoints=mode_default(config.frontier.ray_cast_viewpoints,
-                                                            "frontier.ray_cast_viewpoints", planar))
+                                                            "frontier.ray_cast_viewpoints", planar),
+                           range_viewpoints=mode_default(config.frontier.range_viewpoints,
+                                                         "frontier.range_viewpoints", planar))
