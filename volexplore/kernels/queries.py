@@ -119,7 +119,7 @@ def _ball_free_one(q, points, radius, view, lo, hi, layer_z, r, reach, need, bod
     return True
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _free_blocks(view, x0, x1, y0, y1, z0, z1):
     """Whether every block holding a voxel of ``[x0, x1] x [y0, y1] x [z0, z1]`` exists and is
     all seen free."""
@@ -133,7 +133,7 @@ def _free_blocks(view, x0, x1, y0, y1, z0, z1):
     return True
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _beside_memo(beside, idx, view, ix, iy, iz, planar):
     """:func:`beside_surface` of voxel ``idx`` through the view's memo ``beside``."""
     known = beside[idx]
@@ -143,7 +143,7 @@ def _beside_memo(beside, idx, view, ix, iy, iz, planar):
     return known == 2
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def beside_surface(view, ix, iy, iz, planar):
     """Whether a face neighbour of voxel ``(ix, iy, iz)`` is a TSDF voxel whose mean is
     within one voxel of the surface (``|mu| < vs``); in the 2D slice, the four neighbours of
@@ -324,7 +324,7 @@ def _visible_unknown_one(v, kind, params, poses, min_range, max_range, view, lo,
     return count * float(stride) ** (2 if planar else 3)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _hidden(ox, oy, oz, dx, dy, dz, ix, iy, iz, planar, view):
     """Whether an occupied voxel (a TSDF voxel with mean <= 0, behind a surface) lies on the
     line of sight from ``(ox, oy, oz)`` to the voxel ``(ix, iy, iz)`` at offset ``(dx, dy,
