@@ -327,6 +327,10 @@ def test_the_goal_order_defaults_to_the_tour_in_2d_and_the_nearest_cluster_in_3d
     assert Config().for_mode(planar=True).frontier.ray_cast_viewpoints is False
     assert Config().for_mode(planar=False).frontier.ray_cast_viewpoints is True
     assert goals.ray_cast_viewpoints is False
+    # The viewpoints within the sensor's range for clusters the robot cannot reach: off in 2D.
+    assert Config().for_mode(planar=True).frontier.range_viewpoints is False
+    assert Config().for_mode(planar=False).frontier.range_viewpoints is True
+    assert goals.range_viewpoints is False
 
 
 def _agent_3d(**frontier):
@@ -404,15 +408,16 @@ def _walled_map(slice_height=0.5):
     return slice_map(0.6, slice_height, [0.5] if slice_height is not None else np.arange(5, 12) * 0.05)
 
 
-def _walled_layer(tsdf):
+def _walled_layer(tsdf, **frontier):
     """The global layer with the ray-cast viewpoint test over ``tsdf`` (2D, a 16-ray row
-    sensor), and one replan of it from (-0.3, 0) m facing +x with no tree (the wavefront over
-    the known-free cell centres): (config, predictor, primitives, global layer, replan)."""
+    sensor; ``frontier`` settings added), and one replan of it from (-0.3, 0) m facing +x with
+    no tree (the wavefront over the known-free cell centres): (config, predictor, primitives,
+    global layer, replan)."""
     from volexplore.config import config_from_dict
     from volexplore.frontier import Replan
 
     bounds = (np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 1.0]))
-    config = config_from_dict({"frontier": {"ray_cast_viewpoints": True}})
+    config = config_from_dict({"frontier": {"ray_cast_viewpoints": True, **frontier}})
     pred = MeasurementPredictor(tsdf, vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
     prims = differential_drive_primitives([0.0, 0.5], [-0.8, 0.0, 0.8], 1.0)
     goals = build_global_goals(config, pred, prims, planar=True)
@@ -543,7 +548,7 @@ def test_a_cluster_with_no_reachable_cell_in_its_footprint_is_visited_from_withi
 
     tsdf = _walled_map()
     tsdf.mark_free(np.array([[-2.2, 0.0, 0.5]]), 0.3)  # the island, 1.6 m beyond the disc (radius 0.6 m)
-    config, pred, prims, goals, here = _walled_layer(tsdf)
+    config, pred, prims, goals, here = _walled_layer(tsdf, range_viewpoints=True)
     frontiers = tsdf.frontiers(pred.lo, pred.hi)
     labels = cluster_frontiers(frontiers, tsdf.voxel_size)
     on_island = frontiers[:, 0] < -1.5
@@ -581,14 +586,14 @@ def test_a_cluster_with_no_reachable_cell_in_its_footprint_is_visited_from_withi
     tsdf.mark_free(np.stack([np.linspace(-1.9, -0.6, 27), np.zeros(27), np.full(27, 0.5)], axis=1), 0.3)
     plan = goals.plan(robot)
     assert plan.first_step is not None and goals.goal.target[:, 0].min() < -1.5
-    # Off (``frontier.range_viewpoints = false``; the ``frontier`` baseline, Yamauchi's, has no
-    # such tier): the cluster is no goal, and nothing is reachable.
+    # Off (``frontier.range_viewpoints = false``, the 2D default; the ``frontier`` baseline,
+    # Yamauchi's, has no such tier): the cluster is no goal, and nothing is reachable.
     from volexplore.config import config_from_dict
 
     tsdf = _walled_map()
     tsdf.mark_free(np.array([[-2.2, 0.0, 0.5]]), 0.3)
     _, pred, prims, _, _ = _walled_layer(tsdf)
-    off = build_global_goals(config_from_dict({"frontier": {"range_viewpoints": False}}), pred, prims, planar=True)
+    off = build_global_goals(config_from_dict({}), pred, prims, planar=True)  # the 2D default: off
     off.tries[tuple(cells[~on_island].T)] = config.frontier_planner.max_tries
     assert off.plan(robot).stop_reason == "no reachable frontier cluster left"
     assert not FrontierPlanner(config.frontier_planner, off.tree, 1000).range_viewpoints

@@ -74,8 +74,10 @@ MODE_DEFAULTS = {
     # exploration").
     "frontier.ray_cast_viewpoints": {"2d": False, "3d": True},
     # The global layer's last tier, viewpoints within the sensor's range for the clusters whose
-    # footprint the robot cannot reach (README, "Global exploration").
-    "frontier.range_viewpoints": {"2d": True, "3d": True},
+    # footprint the robot cannot reach: on Intel seeds 0-9 97.17 % on average against 97.04 %
+    # without it (within the seeds' spread), but no run ended by itself (4 of 10 without it), so
+    # 2D keeps it off (README, "Global exploration").
+    "frontier.range_viewpoints": {"2d": False, "3d": True},
 }
 
 
