@@ -45,7 +45,6 @@ from .planner import Plan, PrimitiveTree, branch
 from .predictor import MeasurementPredictor
 from .robot import T_BODY_CAMERA, MotionPrimitive, full_turn
 from .se3 import pose_from_xyz_yaw
-from .sensors import PinholeCamera
 
 #: cos(2 degrees): two headings this close are one (:meth:`FrontierPlanner._cycles`).
 _COS_2_DEG = math.cos(math.radians(2.0))
@@ -134,8 +133,7 @@ class WavefrontGrid:
             k = int(math.ceil(reach / self.cell))
             return np.ones((2 * k + 1, 2 * k + 1, 1), dtype=bool)
         near, far = sensor.min_range, sensor.min_range + reach
-        # tan of the vertical half field of view (a row sensor's row is level)
-        slope = (sensor.height / 2.0) / sensor.fy if isinstance(sensor, PinholeCamera) else 0.0
+        slope = sensor.vertical_slope  # tan of the vertical half field of view
         k = int(math.ceil(far / self.cell))
         kz = int(math.ceil(far * slope / self.cell))
         o = np.mgrid[-k:k + 1, -k:k + 1, -kz:kz + 1] * self.cell
@@ -724,8 +722,7 @@ class FrontierPlanner:
         centres = self.grid.centres(idx)
         # Stage: the reachable cells in the box of the cluster grown by the range.
         grow = np.full(3, sensor.max_range)
-        slope = (sensor.height / 2.0) / sensor.fy if isinstance(sensor, PinholeCamera) else 0.0
-        grow[2] = math.inf if self.grid.planar else sensor.max_range * slope + self.grid.cell
+        grow[2] = math.inf if self.grid.planar else sensor.max_range * sensor.vertical_slope + self.grid.cell
         box = np.all((centres >= voxels.min(axis=0) - grow) & (centres <= voxels.max(axis=0) + grow), axis=1)
         idx, centres = idx[box], centres[box]
         if not len(idx):

@@ -220,10 +220,9 @@ class MeasurementPredictor:
         if self._view is None:
             self.refresh()
         s = self.sensor
-        slope = (s.height / 2.0) / s.fy if isinstance(s, PinholeCamera) else 0.0  # tan(vfov / 2)
         return visible_targets(np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3),
                                np.ascontiguousarray(targets, dtype=np.float64).reshape(-1, 3),
-                               float(s.min_range), float(s.max_range), float(slope), self._view,
+                               float(s.min_range), float(s.max_range), float(s.vertical_slope), self._view,
                                self.tsdf.slice_height is not None)
 
     def known_free(self, points: np.ndarray, radius: float, body: np.ndarray | None = None) -> np.ndarray:

@@ -114,6 +114,12 @@ class PinholeCamera:
         return (self.height, self.width)
 
     @property
+    def vertical_slope(self) -> float:
+        """tan of the vertical half field of view: a level sensor sees a point at height
+        ``dz`` above it at horizontal distance ``h`` where ``|dz| <= vertical_slope * h``."""
+        return (self.height / 2.0) / self.fy
+
+    @property
     def intrinsic_matrix(self) -> np.ndarray:
         """The 3x3 matrix K (float64)."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
@@ -167,6 +173,11 @@ class RowSensor:
     def shape(self) -> tuple[int]:
         """Depth reading shape ``(num_rays,)``."""
         return (self.num_rays,)
+
+    @property
+    def vertical_slope(self) -> float:
+        """0: the row is level (:attr:`PinholeCamera.vertical_slope`)."""
+        return 0.0
 
     @property
     def angles(self) -> np.ndarray:
