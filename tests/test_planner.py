@@ -397,8 +397,8 @@ def test_the_collision_rule_passes_balls_in_all_free_blocks_as_its_voxel_loop_do
     g = np.stack(np.meshgrid(np.arange(-0.8, 0.81, 0.07), np.arange(-0.6, 0.61, 0.09), np.arange(0.2, 2.3, 0.07),
                              indexing="ij"), -1).reshape(-1, 3)
     for strict in (False, True):
-        answers = [ball_known_free(g, 0.2, v._replace(block_free=free), pred.lo, pred.hi, np.nan, np.full(3, np.inf),
-                                   strict, np.zeros(len(v.state), dtype=np.uint8))
+        answers = [ball_known_free(g, 0.2, v._replace(block_free=free), pred.region, np.full(3, np.inf), strict,
+                                   np.zeros(len(v.state), dtype=np.uint8))
                    for free in (v.block_free, np.zeros_like(v.block_free))]
         assert np.array_equal(answers[0], answers[1]) and answers[0].any() and not answers[0].all()
     assert sum(in_free_blocks(p) for p in g) > 50  # the fast path is taken for these

@@ -209,8 +209,7 @@ class MeasurementPredictor:
             self.refresh()
         poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 4, 4)
         return visible_unknown(self.kind, self.params, poses, float(self.sensor.min_range),
-                               float(self.sensor.max_range), self._view, self.lo, self.hi, self.region.layer_z,
-                               int(stride))
+                               float(self.sensor.max_range), self._view, self.region, int(stride))
 
     def visible_targets(self, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """How many of the voxels centred at ``targets`` (T, 3) a level turn in place at each
@@ -239,8 +238,7 @@ class MeasurementPredictor:
         size = len(v.state) if self.strict_clearance else 0  # 2D's plain rule asks nothing
         if self._beside is None or len(self._beside) != size:  # a new snapshot: nothing asked yet
             self._beside = np.zeros(size, dtype=np.uint8)
-        return ball_known_free(pts, float(radius), v, self.lo, self.hi, self.region.layer_z, body,
-                               self.strict_clearance, self._beside)
+        return ball_known_free(pts, float(radius), v, self.region, body, self.strict_clearance, self._beside)
 
 
 def planning_sensor(sensor: Sensor, scale: float) -> Sensor:

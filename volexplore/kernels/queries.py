@@ -16,7 +16,7 @@ from .voxels import SEEN_FREE, TSDF, UNKNOWN, block_shift, block_slot, in_bounds
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def ball_known_free(points, radius, view, lo, hi, layer_z, body, strict, beside):
+def ball_known_free(points, radius, view, region, body, strict, beside):
     """Collision check of robot positions against the map (Sec. VI).
 
     A position ``p`` inside the bounds is admissible when every voxel of the robot's
@@ -55,6 +55,7 @@ def ball_known_free(points, radius, view, lo, hi, layer_z, body, strict, beside)
     many times.  Concurrent rows may write one entry at once, always with the same value."""
     n = points.shape[0]
     out = np.zeros(n, dtype=np.bool_)
+    lo, hi, layer_z = region.lo, region.hi, region.layer_z
     planar = layer_z == layer_z
     vs = view.voxel_size
     s = (0.5 * math.sqrt(2.0) if planar else 0.5 * math.sqrt(3.0)) * vs
@@ -265,7 +266,7 @@ def frontier_keys(view, lo, hi, planar):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def visible_unknown(kind, params, poses, min_range, max_range, view, lo, hi, layer_z, stride):
+def visible_unknown(kind, params, poses, min_range, max_range, view, region, stride):
     """The volumetric gain of next-best-view planning (Bircher et al. 2016): for each view
     (world from sensor, (V, 4, 4)), the number of unknown voxels inside the bounds whose
     centre lies in the sensor's field of view (:func:`project`) at a z-depth in
@@ -273,10 +274,11 @@ def visible_unknown(kind, params, poses, min_range, max_range, view, lo, hi, lay
     occupied voxel (a TSDF voxel with mean <= 0, behind a surface).  Unknown voxels do not
     block the line of sight (NBVP's optimistic rule).  Only voxels whose indices are
     multiples of ``stride`` are tested, each standing for ``stride^dim`` voxels.  In the
-    planar mode (``layer_z`` a number) the voxels of the slice are tested as if at the
+    planar mode (the region's ``layer_z`` a number) the voxels of the slice are tested as if at the
     sensor's height."""
     n = poses.shape[0]
     out = np.zeros(n)
+    lo, hi, layer_z = region.lo, region.hi, region.layer_z
     for v in prange(n):
         out[v] = _visible_unknown_one(v, kind, params, poses, min_range, max_range, view, lo, hi, layer_z, stride)
     return out
