@@ -5,7 +5,9 @@ import json
 import numpy as np
 import pytest
 
+import volexplore as vx
 from volexplore.cli import main
+from volexplore.errors import ConfigError
 from volexplore.report import read_recording
 
 
@@ -150,10 +152,26 @@ def test_the_default_step_budget_scales_with_the_bounds():
     assert step_budget(ExploreConfig(max_steps=7), box, planar=True) == 7
 
 
+def test_the_simulated_time_budget_is_off_by_default_and_stops_a_run_when_set():
+    """No simulated-time cap by default (a fixed one would cut big maps' scaled step budgets:
+    the building's 20 000 at 3600 one-second steps); set, it stops the run with its reason."""
+    from volexplore.config import ExploreConfig, config_from_dict
+    from volexplore.explorer import Explorer
+    from volexplore.world import World
+
+    assert ExploreConfig().max_sim_time is None
+    config = config_from_dict({"explore": {"max_steps": 40, "max_sim_time": 6.0}})
+    result = Explorer(World(vx.Scene.load("circles"), 0), config).run()
+    assert result.stop_reason == "simulated time budget of 6.0 s spent"
+    assert 6.0 <= result.steps[-1].sim_time_s < 6.0 + config.motion.duration + 1e-9
+    with pytest.raises(ConfigError, match=r"explore.max_sim_time must be > 0 s, got -1"):
+        ExploreConfig(max_sim_time=-1)
+
+
 def test_the_building_is_the_office_mesh_without_bounds():
     """``volexplore explore building`` (issue 11): the whole Willow Garage mesh, the office's
     robot and camera, no bounds, so the mesh's bounding box is explored and the step budget
-    scales with it."""
+    scales with it; its map is logged every 250 steps instead of 25."""
     from volexplore.explorer import step_budget
     from volexplore.runner import scene_config
     from volexplore.scene import Scene
@@ -162,7 +180,9 @@ def test_the_building_is_the_office_mesh_without_bounds():
     building, office = scene_config("building", None), scene_config("office", None)
     assert building.explore.bounds_min is None and building.explore.bounds_max is None
     as_dict = building.to_dict()
-    as_dict["explore"].update(bounds_min=office.explore.bounds_min, bounds_max=office.explore.bounds_max)
+    assert building.explore.map_log_every == 250
+    as_dict["explore"].update(bounds_min=office.explore.bounds_min, bounds_max=office.explore.bounds_max,
+                              map_log_every=office.explore.map_log_every)
     assert as_dict == office.to_dict()  # nothing else differs
     world = World(Scene.load("building"), building.seed)
     (lo, hi), source = exploration_bounds(building, world)

@@ -10,6 +10,7 @@ from scipy.spatial import cKDTree
 import volexplore as vx
 from volexplore.coverage import ObservableSet, fibonacci_sphere
 from volexplore.errors import InputError, MapFileError, VolexploreError
+from volexplore.kernels.queries import near_tsdf
 from volexplore.robot import sensor_pose
 from volexplore.scene import OccupancyMap, Scene
 from volexplore.se3 import pose_from_xyz_yaw
@@ -225,10 +226,18 @@ def test_3d_coverage_of_a_box_room(box_room):
     cube_views(scene, camera, tsdf, CENTRE, which=[0])
     one = obs.coverage(tsdf)
     assert 0.05 < one < 0.4
-    # The candidate-voxel search equals a KD-tree query over the TSDF voxel centres.
+    # The candidate-voxel search (its offsets trimmed to the reach, its block skip) equals a
+    # KD-tree query over the TSDF voxel centres, at the default tolerance and others, on the
+    # surface points and on points moved off them by up to half a voxel.
     centres = tsdf.voxels(state=VoxelState.TSDF)[0]
     d, _ = cKDTree(centres).query(obs.surface_points, distance_upper_bound=2 * VOX3 + 1e-9)
     np.testing.assert_array_equal(obs.observed_mask(tsdf), np.isfinite(d))
+    moved = obs.surface_points + np.random.default_rng(0).uniform(-0.5, 0.5, obs.surface_points.shape) * VOX3
+    for tol in (0.7 * VOX3, 1.5 * VOX3, 3.2 * VOX3):
+        d, _ = cKDTree(centres).query(moved, distance_upper_bound=tol)
+        near = near_tsdf(moved, tol, tsdf.view())
+        assert 0 < near.sum() < near.size
+        np.testing.assert_array_equal(near, np.isfinite(d))
     cube_views(scene, camera, tsdf, CENTRE, which=range(1, 6))
     full = obs.coverage(tsdf)
     assert full > 0.95 and full > one

@@ -189,7 +189,8 @@ class ExploreConfig:
     #: 3D default budget per m^3 of the bounds (the bounded office: 811 steps; its runs end by
     #: themselves at 567-616, README "Global exploration"; at 1.25, 406 steps, they never did)
     steps_per_volume: float = 2.5
-    max_sim_time: float = 3600.0  #: simulated time budget, s
+    #: simulated time budget, s; default none: the step budget, which scales with the bounds, is the cap
+    max_sim_time: float | None = None
     stop_info: float = 0.5  #: nats: a replan whose best path is worth less counts as uninformative
     patience: int = 10  #: stop after this many uninformative replans in a row
     start: list[float] | None = None  #: x, y[, z[, yaw]] of the start; default: derived from the scene
@@ -208,6 +209,8 @@ class ExploreConfig:
         for name in ("steps_per_area", "steps_per_volume"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"explore.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.max_sim_time is not None and not self.max_sim_time > 0:
+            raise ConfigError(f"explore.max_sim_time must be > 0 s, got {self.max_sim_time!r}")
         if self.start is not None and not 2 <= len(self.start) <= 4:
             raise ConfigError(f"explore.start must be [x, y], [x, y, z] or [x, y, z, yaw], got {self.start!r}")
         for name in ("bounds_min", "bounds_max"):

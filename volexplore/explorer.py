@@ -193,7 +193,7 @@ class Explorer:
                     result.stop_reason = (f"information exhausted: best path below {cfg.stop_info} nats "
                                           f"for {cfg.patience} replans")
                     break
-                if self.sim_time >= cfg.max_sim_time:
+                if cfg.max_sim_time is not None and self.sim_time >= cfg.max_sim_time:
                     result.stop_reason = f"simulated time budget of {cfg.max_sim_time} s spent"
                     break
             else:

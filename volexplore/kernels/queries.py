@@ -165,11 +165,17 @@ def beside_surface(view, ix, iy, iz, planar):
 @njit(cache=True, parallel=True, error_model="numpy")
 def near_tsdf(points, tolerance, view):
     """Whether a TSDF voxel centre lies within ``tolerance`` of each point (N, 3)
-    (evaluation: the 3D coverage of :mod:`volexplore.coverage`).  The candidate voxels are
-    visited nearest first, so that a covered point stops after a few look-ups."""
+    (evaluation: the 3D coverage of :mod:`volexplore.coverage`).
+
+    A point lies within half a voxel of its nearest voxel centre on each axis, so only the
+    offsets ``o`` (in voxels) with ``|o| <= tolerance / voxel_size + sqrt(3) / 2`` can hold a
+    centre within ``tolerance``; they are visited nearest first, so that a covered point
+    stops after a few look-ups.  A point whose box of reach (``tolerance`` on each axis)
+    meets no block of the map is not covered, found with a few block look-ups."""
     n = points.shape[0]
     out = np.zeros(n, dtype=np.bool_)
     r = int(math.ceil(tolerance / view.voxel_size + 0.5))
+    reach = tolerance / view.voxel_size + 0.5 * math.sqrt(3.0) + 1e-6
     side = 2 * r + 1
     offsets = np.empty((side ** 3, 3), dtype=np.int64)
     d2 = np.empty(side ** 3, dtype=np.int64)
@@ -177,10 +183,11 @@ def near_tsdf(points, tolerance, view):
     for dz in range(-r, r + 1):
         for dy in range(-r, r + 1):
             for dx in range(-r, r + 1):
-                offsets[k, 0], offsets[k, 1], offsets[k, 2] = dx, dy, dz
-                d2[k] = dx * dx + dy * dy + dz * dz
-                k += 1
-    offsets = offsets[np.argsort(d2, kind="mergesort")]
+                if dx * dx + dy * dy + dz * dz <= reach * reach:
+                    offsets[k, 0], offsets[k, 1], offsets[k, 2] = dx, dy, dz
+                    d2[k] = dx * dx + dy * dy + dz * dz
+                    k += 1
+    offsets = offsets[:k][np.argsort(d2[:k], kind="mergesort")]
     for q in prange(n):
         out[q] = _near_tsdf_one(q, points, tolerance, view, offsets)
     return out
@@ -190,6 +197,22 @@ def near_tsdf(points, tolerance, view):
 def _near_tsdf_one(q, points, tolerance, view, offsets):
     vs, state = view.voxel_size, view.state
     px, py, pz = points[q, 0], points[q, 1], points[q, 2]
+    # Any block within reach?  The voxels whose centres lie within tolerance on each axis,
+    # and one more each way against rounding.
+    sh = block_shift(view.block_resolution)
+    b0 = ((int(math.ceil((px - tolerance) / vs)) - 1) >> sh, (int(math.ceil((py - tolerance) / vs)) - 1) >> sh,
+          (int(math.ceil((pz - tolerance) / vs)) - 1) >> sh)
+    b1 = ((int(math.floor((px + tolerance) / vs)) + 1) >> sh, (int(math.floor((py + tolerance) / vs)) + 1) >> sh,
+          (int(math.floor((pz + tolerance) / vs)) + 1) >> sh)
+    res = view.block_resolution
+    found = False
+    for bx in range(b0[0], b1[0] + 1):
+        for by in range(b0[1], b1[1] + 1):
+            for bz in range(b0[2], b1[2] + 1):
+                if not found and block_slot(view, bx * res, by * res, bz * res) >= 0:
+                    found = True
+    if not found:
+        return False
     cx = int(round(px / vs))
     cy = int(round(py / vs))
     cz = int(round(pz / vs))
