@@ -539,7 +539,7 @@ class ObservableSet:
             if not math.isclose(tsdf.voxel_size, self.voxel_size, rel_tol=1e-9):
                 raise InputError(f"the TSDF's voxel_size {tsdf.voxel_size} differs from the observable "
                                  f"set's {self.voxel_size}: recompute the observable set")
-            if tsdf.slice_height is None or int(round(tsdf.slice_height / tsdf.voxel_size)) != self.layer:
+            if tsdf.layer_index != self.layer:
                 raise InputError(f"the TSDF's slice layer (slice_height={tsdf.slice_height}) is not the "
                                  f"observable set's voxel layer {self.layer}")
 

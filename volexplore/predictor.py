@@ -140,8 +140,7 @@ class MeasurementPredictor:
         self.max_blocks = int(min(np.prod(self.block_n), len(self.rays) * samples))
         self.voxels_per_block = res ** 2 if tsdf.slice_height is not None else res ** 3
         # where the planner looks, as the kernels take it (the slice's layer: NaN in 3D)
-        layer_z = math.nan if tsdf.slice_height is None else round(tsdf.slice_height / vs) * vs
-        self.region = Region(self.lo, self.hi, float(layer_z), self.block_lo, self.block_n)
+        self.region = Region(self.lo, self.hi, float(tsdf.layer_z), self.block_lo, self.block_n)
         self.model = tsdf.band_model(float(sensor.noise_coeff))  # the integration's, repeated (eq. 14)
         self._view: MapView | None = None
         # the strict collision rule's memo of the voxels beside the surface, for the snapshot

@@ -194,11 +194,21 @@ class GaussianTSDF:
         return self.voxel_size * self.block_resolution
 
     @property
+    def layer_index(self) -> int | None:
+        """The slice's voxel layer (2D): the z index nearest ``slice_height``; None in 3D."""
+        return None if self.slice_height is None else int(round(self.slice_height / self.voxel_size))
+
+    @property
+    def layer_z(self) -> float:
+        """Height of the slice layer's voxel centres (2D); NaN in 3D."""
+        return math.nan if self.slice_height is None else self.layer_index * self.voxel_size
+
+    @property
     def layer_bounds(self) -> tuple[float, float]:
         """z-range of the voxel centres that are updated (the slice layer in 2D)."""
         if self.slice_height is None:
             return (-math.inf, math.inf)
-        centre = round(self.slice_height / self.voxel_size) * self.voxel_size
+        centre = self.layer_z
         half = 0.25 * self.voxel_size
         return (centre - half, centre + half)
 
