@@ -502,22 +502,48 @@ def _fig5(rec: Recording, out: Path) -> None:
 
 
 def _coverage(rec: Recording, out: Path) -> None:
+    """Coverage (and, in 3D, the completeness logged at the map rate) against simulated
+    time and against the robot's path length."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), constrained_layout=True)
     s = rec.metrics.get("coverage")
+    done = rec.metrics.get("completeness")
+    path = rec.metrics.get("path_length_m")
     if s is None or not len(s):
-        _missing(ax, "coverage")
-        ax.set_xlabel("simulated time [s]")
+        for ax in axes:
+            _missing(ax, "coverage")
+        axes[0].set_xlabel("simulated time [s]")
+        axes[1].set_xlabel("path length [m]")
     else:
         v = s.values[np.isfinite(s.values)]
         percent = len(v) > 0 and v.min() >= 0.0 and v.max() <= 1.0
-        xl = _plot_series(ax, rec, "coverage", "coverage", scale=100.0 if percent else 1.0, color="C0")
-        ax.set_xlabel(xl)
-        ax.set_ylabel("coverage [% of the explorable space]" if percent else "coverage")
-        if percent:
-            ax.set_ylim(0, 100)
-    ax.set_title("Coverage over time")
-    ax.grid(True, alpha=0.3)
+        scale = 100.0 if percent else 1.0
+        xl = _plot_series(axes[0], rec, "coverage", "coverage", scale=scale, color="C0")
+        axes[0].set_xlabel(xl)
+        if done is not None and len(done):
+            _plot_series(axes[0], rec, "completeness", "completeness (surface)", scale=100.0, color="C2",
+                         marker="o", linestyle="none")
+        if path is None or not len(path):
+            _missing(axes[1], "path_length_m")
+        else:
+            # the path length at each logged step (both are logged every step)
+            at = np.interp(s.step, path.step, path.values)
+            axes[1].plot(at, s.values * scale, label="coverage", linewidth=1.8, color="C0")
+            if done is not None and len(done):
+                axes[1].plot(np.interp(done.step, path.step, path.values), done.values * 100.0, "o", color="C2",
+                             label="completeness (surface)")
+        axes[1].set_xlabel("path length [m]")
+        for ax in axes:
+            ax.set_ylabel(("coverage, completeness [%]" if done is not None and len(done) else
+                           "coverage [% of the explorable space]") if percent else "coverage")
+            if percent:
+                ax.set_ylim(0, 100)
+            if done is not None and len(done):
+                ax.legend(loc="lower right")
+    axes[0].set_title("Coverage over time")
+    axes[1].set_title("Coverage over the path driven")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
     fig.savefig(out, dpi=110)
     plt.close(fig)
 
