@@ -374,6 +374,29 @@ def test_a_voxel_seen_free_beside_the_surface_counts_as_possible_surface():
     assert pred.known_free(here, 0.2)[0]
 
 
+def test_against_ground_truth_the_strict_rule_admits_no_position_within_the_radius_of_a_furnished_room():
+    """The collision rule against ground truth (``evaluation.check_collision_rule``): 50 000
+    positions near the seen free space of a generated furnished room without a ceiling (floor,
+    table and bench off the voxel-centre planes, a thin pole and shelf), mapped from 24 noisy
+    views.  The strict rule (3D's) admits none within the robot's radius of the mesh; the plain
+    rule admits some (the surface between voxel centres, voxels carved past an edge), so the
+    check can see a violation."""
+    from volexplore.evaluation import check_collision_rule
+    from volexplore.mapping import scripted_views
+    from volexplore.scene import furnished_room
+
+    scene = vx.Scene.from_mesh(furnished_room(1), "furnished")
+    cam = vx.PinholeCamera.from_fov(160, 120, 58.0, 45.0, min_range=0.5, max_range=4.5)
+    tsdf = vx.GaussianTSDF(0.05, trunc_pos=0.3, trunc_neg=0.1)
+    rng = np.random.default_rng(0)
+    for T in scripted_views(scene, 24, seed=1):
+        tsdf.integrate(scene.render_depth(cam, T, rng=rng), cam, T)
+    strict = check_collision_rule(tsdf, scene, 0.2, num_positions=50_000)
+    assert strict.num_admitted > 20_000 and strict.num_violations == 0 and strict.min_clearance >= 0.2
+    plain = check_collision_rule(tsdf, scene, 0.2, strict=False, num_positions=50_000)
+    assert plain.num_violations > 0 and plain.min_clearance < 0.2
+
+
 def test_the_collision_rule_passes_balls_in_all_free_blocks_as_its_voxel_loop_does():
     """``ball_known_free``'s fast path (every block within a voxel of the reach all seen free:
     pass) gives the answers of the voxel loop itself, which a table of no free block forces,

@@ -11,8 +11,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import open3d as o3d
 
+from .kernels.queries import ball_known_free
+from .kernels.voxels import Region
 from .scene import Scene
 from .sensors import PinholeCamera, RowSensor, Sensor
+from .tsdf import VoxelState
 
 
 #: Distances (m) at which completeness is reported besides the main threshold.
@@ -157,3 +160,47 @@ def reconstruction_quality(tsdf, scene: Scene, observable_surface: np.ndarray, *
     return ReconstructionQuality(quality.accuracy_m, quality.completeness, quality.threshold_m, tsdf.num_blocks,
                                  tsdf.memory_bytes, tsdf.num_seen_cells * tsdf.voxel_size ** 3,
                                  quality.completeness_at)
+
+
+@dataclass(frozen=True)
+class CollisionRuleCheck:
+    """The collision rule (Sec. VI, :func:`volexplore.kernels.queries.ball_known_free`)
+    against ground truth: how many of the positions it admits lie within the robot's
+    radius of the scene's surface."""
+
+    radius: float  #: the robot's radius, m
+    strict: bool  #: the strict rule (3D) or the plain one
+    num_positions: int  #: positions tried
+    num_admitted: int  #: positions the rule admits
+    clearances: np.ndarray  #: ground-truth distance to the surface of each admitted position, m
+
+    @property
+    def num_violations(self) -> int:
+        """Admitted positions nearer the surface than ``radius``."""
+        return int(np.count_nonzero(self.clearances < self.radius))
+
+    @property
+    def min_clearance(self) -> float:
+        return float(self.clearances.min()) if len(self.clearances) else float("nan")
+
+
+def check_collision_rule(tsdf, scene: Scene, radius: float, *, strict: bool = True, num_positions: int = 200_000,
+                         spread: float = 0.3, seed: int = 0) -> CollisionRuleCheck:
+    """Try the collision rule on ``num_positions`` positions near the map's seen-free voxels
+    (a seen-free voxel centre drawn at random, moved by up to ``spread`` on each axis: where
+    admitted positions can lie) and measure each admitted one's distance to ``scene``'s
+    surface.  The robot stands nowhere (no voxel is exempt); the bounds are the map's."""
+    free = tsdf.voxels(VoxelState.SEEN_FREE)[0]
+    if len(free) == 0:
+        return CollisionRuleCheck(radius, strict, 0, 0, np.zeros(0))
+    rng = np.random.default_rng(seed)
+    pts = free[rng.integers(0, len(free), num_positions)] + rng.uniform(-spread, spread, (num_positions, 3))
+    pts = np.ascontiguousarray(pts, dtype=np.float64)
+    if tsdf.slice_height is not None:
+        pts[:, 2] = tsdf.layer_z
+    lo, hi = pts.min(axis=0) - radius, pts.max(axis=0) + radius
+    region = Region(lo, hi, float(tsdf.layer_z), np.zeros(3, np.int64), np.ones(3, np.int64))
+    view = tsdf.view()
+    beside = np.zeros(len(view.state) if strict else 0, dtype=np.uint8)
+    ok = ball_known_free(pts, float(radius), view, region, np.full(3, np.inf), bool(strict), beside)
+    return CollisionRuleCheck(float(radius), bool(strict), num_positions, int(ok.sum()), scene.distance(pts[ok]))

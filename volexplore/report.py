@@ -549,9 +549,10 @@ def _coverage(rec: Recording, out: Path) -> None:
 
 
 def _quality(rec: Recording, out: Path) -> None:
-    """3D runs: accuracy and completeness over time, and the map's memory against the seen volume."""
+    """3D runs: accuracy and completeness over time, the map's memory against the seen volume,
+    and the planning time against the step number (which a map's growth must not raise)."""
     plt = _plt()
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), constrained_layout=True)
+    fig, axes = plt.subplots(1, 4, figsize=(20, 4.2), constrained_layout=True)
     xl = _plot_series(axes[0], rec, "accuracy_m", "accuracy", scale=1000.0, color="C3", marker="o")
     axes[0].set_ylabel("mean distance to the ground truth [mm]")
     axes[0].set_title("Accuracy of the extracted surface")
@@ -572,6 +573,22 @@ def _quality(rec: Recording, out: Path) -> None:
         axes[2].set_xlabel("seen volume [m^3]")
         axes[2].set_ylabel("map memory [MiB]")
     axes[2].set_title("Map memory against the seen volume")
+    plan = rec.metrics.get("plan_time_s")
+    if plan is None or not len(plan):
+        _missing(axes[3], "plan_time_s")
+    else:
+        axes[3].plot(plan.step, plan.values * 1000.0, ".", color="0.6", markersize=2, label="a step")
+        width = 50
+        if len(plan) >= width:  # the median of each run of 50 planned steps
+            k = len(plan) // width * width
+            axes[3].plot(plan.step[:k].reshape(-1, width).mean(axis=1),
+                         np.median(plan.values[:k].reshape(-1, width), axis=1) * 1000.0, "o-", color="C1",
+                         label=f"median of {width}")
+        axes[3].set_yscale("log")
+        axes[3].legend(loc="upper right")
+        axes[3].set_xlabel("step")
+        axes[3].set_ylabel("planning time [ms]")
+    axes[3].set_title("Planning time against the step number")
     for ax in axes:
         ax.grid(True, alpha=0.3)
     fig.suptitle(f"Reconstruction quality over the run ({rec.path.name})", fontsize=12)
