@@ -19,18 +19,13 @@ import numpy as np
 
 import volexplore as vx
 from volexplore.mapping import map_views, scripted_views
-
-
-def seeds(text: str) -> list[int]:
-    if "-" in text:
-        a, b = text.split("-")
-        return list(range(int(a), int(b) + 1))
-    return [int(s) for s in text.split(",")]
+from volexplore.sweep import parse_seeds
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seeds", type=seeds, default=seeds("0-4"), help="furnished-room layouts (and noise seeds)")
+    parser.add_argument("--seeds", type=parse_seeds, default=parse_seeds("0-4"),
+                        help="furnished-room layouts (and noise seeds)")
     parser.add_argument("--views", type=int, default=24)
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)

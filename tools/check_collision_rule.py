@@ -19,13 +19,7 @@ import numpy as np
 from volexplore.evaluation import check_collision_rule
 from volexplore.scene import Scene
 from volexplore.tsdf import GaussianTSDF
-
-
-def seeds(text: str) -> list[int]:
-    if "-" in text:
-        a, b = text.split("-")
-        return list(range(int(a), int(b) + 1))
-    return [int(s) for s in text.split(",")]
+from volexplore.sweep import parse_seeds
 
 
 def main() -> None:
@@ -34,7 +28,7 @@ def main() -> None:
     parser.add_argument("map")
     parser.add_argument("--radius", type=float, default=0.2, help="the robot's radius, m (the library default)")
     parser.add_argument("--positions", type=int, default=200_000, help="positions per seed")
-    parser.add_argument("--seeds", type=seeds, default=seeds("0-2"))
+    parser.add_argument("--seeds", type=parse_seeds, default=parse_seeds("0-2"))
     parser.add_argument("--plain", action="store_true", help="the plain rule (2D's) instead of the strict one")
     args = parser.parse_args()
     tsdf, scene = GaussianTSDF.load(args.map), Scene.load(args.scene)
