@@ -1,6 +1,7 @@
 """Frontier goals (volexplore.frontier): the wavefront and the step towards the nearest goal."""
 
 import numpy as np
+import pytest
 
 import volexplore as vx
 from volexplore.config import Config
@@ -90,6 +91,77 @@ def test_global_layer_turns_the_robot_towards_the_frontier_behind_it():
     for _ in range(config.frontier_planner.max_tries - 1):
         goals._tried(np.ones(goals.grid.shape, dtype=bool), "a reason")
     assert goals.given_up == [(int(np.prod(goals.grid.shape)), "a reason")]
+
+
+@pytest.mark.parametrize("scene_name, steps", [("furnished", 45), ("circles", 60)])
+def test_the_kept_answers_of_the_global_layer_are_those_of_the_whole_map(scene_name, steps):
+    """``WavefrontGrid.free_centres`` keeps its answers and asks again only the cells near the
+    blocks changed since (``GaussianTSDF.changed_blocks``) and near the robot's old and new
+    positions, and ``GaussianTSDF.frontiers`` scans again only the changed blocks and their
+    neighbours: at every step of a 3D and a 2D exploration, the same cells as a new grid that
+    asks every cell, and the same frontier voxels as a scan of the whole map; the grid asks
+    far fewer cells."""
+    from volexplore.config import config_from_dict
+    from volexplore.explorer import Explorer
+    from volexplore.frontier import WavefrontGrid
+    from volexplore.world import World
+
+    config = config_from_dict({"explore": {"max_steps": steps}})
+    explorer = Explorer(World(vx.Scene.load(scene_name), 0), config)
+    grid = explorer.agent.global_goals.grid
+    asked = []
+    real = grid.predictor.known_free
+
+    def on_step(rec, plan, depth):
+        grid.predictor.refresh()
+        counting = lambda pts, *a, **k: (asked.append(len(pts)), real(pts, *a, **k))[1]
+        grid.predictor.known_free = counting
+        kept = grid.free_centres(rec.T_world_body)
+        del grid.predictor.known_free
+        fresh = WavefrontGrid(grid.predictor, grid.cell, grid.clearance, grid.planar).free_centres(rec.T_world_body)
+        assert np.array_equal(kept, fresh), rec.step
+        checked.append(int(fresh.sum()))
+        tsdf, lo, hi = grid.predictor.tsdf, grid.predictor.lo, grid.predictor.hi
+        frontiers = tsdf.frontiers(lo, hi)
+        kept_frontiers, tsdf._frontiers = tsdf._frontiers, None  # a scan of every block
+        assert np.array_equal(frontiers, tsdf.frontiers(lo, hi)), rec.step
+        tsdf._frontiers = kept_frontiers
+
+    checked = []
+    explorer.run(on_step)
+    assert len(checked) == steps + 1 and checked[-1] > checked[0] > 0  # the free cells grew
+    assert np.median(asked[1:]) < 0.5 * np.prod(grid.shape)
+
+
+def test_a_change_in_the_next_block_reaches_a_cells_answer():
+    """The margin of ``WavefrontGrid.free_centres``' kept answers: a cell whose ball of known
+    free voxels reaches 0.21 m into the next block of the map, more than a cell (0.2 m) from its
+    centre, is free; once a voxel there lies on a surface (a change of that block alone:
+    ``mu + e`` 0.21 m, less than the strict rule's need of 0.219 m), it is not, and the kept
+    answers say so (the test fails with the margin cut to nothing)."""
+    from volexplore.frontier import WavefrontGrid
+
+    tsdf = vx.GaussianTSDF(0.05)
+    vs = 0.05
+    c = np.array([1.39, 1.39, 1.39])  # a cell centre of the grid below, 0.21 m from block x = 4 (x >= 1.6)
+    g = np.stack(np.meshgrid(*(np.arange(-7, 8),) * 3, indexing="ij"), -1).reshape(-1, 3) * vs + np.round(c / vs) * vs
+    tsdf.mark_free(g[np.linalg.norm(g - c, axis=1) <= 0.3], 0.01)  # every voxel within reach: seen free
+    pred = MeasurementPredictor(tsdf, vx.RowSensor(10, 60.0), sigma0=1.0, bounds=(np.full(3, 0.09), np.full(3, 2.49)))
+    grid = WavefrontGrid(pred, 0.2, 0.2, planar=False)
+    far = pose_from_xyz_yaw(0.2, 0.2, 0.2, 0.0)  # the robot stands far away
+    cell = tuple(grid.cells(c[None])[0])
+    assert np.allclose(grid.centres(np.array([cell]))[0], c)
+    assert grid.free_centres(far)[cell]
+    version = tsdf.version
+    w = np.array([[32, 28, 28]])  # the voxel at (1.60, 1.40, 1.40): e = 0.2105 m, in block (4, 3, 3)
+    buf = tsdf._allocate(w // 8)  # a change of that block (every change goes through _allocate)
+    mean, _, state = tsdf._buffers()
+    flat, _ = tsdf._flat_indices(w)
+    mean[flat], state[flat] = 0.0, vx.VoxelState.TSDF
+    assert buf.shape == (1,) and np.array_equal(tsdf.changed_blocks(version), [[4, 3, 3]])
+    pred.refresh()
+    assert not WavefrontGrid(pred, 0.2, 0.2, planar=False).free_centres(far)[cell]
+    assert not grid.free_centres(far)[cell]
 
 
 def test_the_global_layer_ends_a_run_when_no_cluster_is_left():

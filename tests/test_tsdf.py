@@ -328,6 +328,25 @@ def test_frontiers_are_unseen_voxels_next_to_seen_free_ones(planar):
     assert key(found) == key(expected) and len(found) == len(expected)
 
 
+def test_kept_frontiers_follow_a_change_in_the_next_block():
+    """``frontiers`` keeps each block's frontier voxels and scans again the changed blocks and
+    their face neighbours: voxel (7, 0, 0), the last of block 0 along x, seen free, borders
+    the unseen (8, 0, 0) of block 1; once that one is seen free (a change of block 1 alone) it
+    is no frontier, though block 0 did not change.  The versions count the changes."""
+    tsdf = vx.GaussianTSDF(0.05)
+    vs = 0.05
+    lo, hi = np.full(3, -1.0), np.full(3, 1.0)
+    assert tsdf.version == 0 and len(tsdf.changed_blocks(0)) == 0
+    tsdf.mark_free(np.array([[7 * vs, 0.0, 0.0]]), 0.01)
+    assert tsdf.version == 1 and np.array_equal(tsdf.changed_blocks(0), [[0, 0, 0]])
+    keys = lambda p: set(map(tuple, np.round(p / vs).astype(np.int64)))
+    assert (8, 0, 0) in keys(tsdf.frontiers(lo, hi)) and len(tsdf.frontiers(lo, hi)) == 6
+    tsdf.mark_free(np.array([[8 * vs, 0.0, 0.0]]), 0.01)
+    assert tsdf.version == 2 and np.array_equal(tsdf.changed_blocks(1), [[1, 0, 0]])
+    found = keys(tsdf.frontiers(lo, hi))
+    assert (8, 0, 0) not in found and (7, 0, 0) not in found and (9, 0, 0) in found and len(found) == 10
+
+
 @pytest.mark.parametrize("planar", [False, True])
 def test_block_culling_changes_no_voxel(planar, monkeypatch):
     """The integration visits only the blocks that the frustum and depth bounds let

@@ -68,6 +68,8 @@ class WavefrontGrid:
         self.shape = np.maximum(1, np.ceil((hi - lo) / cell).astype(np.int64))
         if planar:
             self.shape[2] = 1  # one layer of cells: the slice
+        # free_centres' last answer: (the map, its version, where the robot stood, the cells)
+        self._free: tuple | None = None
 
     def cells(self, points: np.ndarray) -> np.ndarray:
         """The (N, 3) cell indices of world points (N, 3), clipped to the grid."""
@@ -80,13 +82,53 @@ class WavefrontGrid:
 
     def free_centres(self, T_world_body: np.ndarray) -> np.ndarray:
         """Cells whose centres the robot may stand at (the planner's collision rule), the
-        robot standing at ``T_world_body`` (world from body)."""
-        shape = self.shape
-        ii = np.stack(np.meshgrid(*(np.arange(n) for n in shape), indexing="ij"), axis=-1).reshape(-1, 3)
-        centres = self.centres(ii)
-        if self.planar:
-            centres[:, 2] = T_world_body[2, 3]
-        return self.predictor.known_free(centres, self.clearance, body=T_world_body[:3, 3]).reshape(shape)
+        robot standing at ``T_world_body`` (world from body).
+
+        The answers of the last call are kept, and only the cells the map's changes since
+        then can reach are asked again (:meth:`GaussianTSDF.changed_blocks`): a cell's answer
+        depends on the voxels within the rule's reach of its centre (and their face
+        neighbours, and the blocks of its fast path), and on where the robot stands (its own
+        ball is exempt), so the cells near the changed blocks and near the robot's old and
+        new positions are the ones that can differ.  The same cells as asking every one."""
+        predictor = self.predictor
+        if predictor.map_version is None:
+            predictor.refresh()
+        tsdf, version = predictor.tsdf, predictor.map_version  # the snapshot's answers
+        body = np.asarray(T_world_body, dtype=np.float64)[:3, 3].copy()
+        last = self._free
+        if last is None or last[0] is not tsdf or (self.planar and last[2][2] != body[2]):
+            ask = np.ones(self.shape, dtype=bool)
+            free = np.zeros(self.shape, dtype=bool)
+        else:
+            free = last[3].copy()
+            ask = self._reached(tsdf.changed_blocks(last[1]), tsdf, last[2], body)
+        idx = np.argwhere(ask)
+        if len(idx):
+            centres = self.centres(idx)
+            if self.planar:
+                centres[:, 2] = body[2]
+            free[tuple(idx.T)] = self.predictor.known_free(centres, self.clearance, body=body)
+        self._free = (tsdf, version, body, free)
+        return free.copy()
+
+    def _reached(self, blocks: np.ndarray, tsdf, was: np.ndarray, body: np.ndarray) -> np.ndarray:
+        """The cells whose answer the changed ``blocks`` (M, 3 keys) or the robot's move from
+        ``was`` to ``body`` can change: those whose centre lies within the rule's reach and
+        two voxels more (a face neighbour, the fast path's blocks, rounding) of them."""
+        vs, res = tsdf.voxel_size, tsdf.block_resolution
+        margin = (2.0 + math.ceil((self.clearance + 0.87 * vs) / vs)) * vs  # reach: radius + half a diagonal
+        ask = np.zeros(self.shape, dtype=bool)
+        boxes = [(blocks * res * vs - margin, (blocks * res + res - 1) * vs + margin)] if len(blocks) else []
+        for p in (was, body):  # the robot's own ball (exempt), around where it stood and stands
+            boxes.append((p[None] - self.clearance - margin, p[None] + self.clearance + margin))
+        lo_cell = self.predictor.lo
+        for a, b in boxes:
+            first = np.clip(np.floor((a - lo_cell) / self.cell - 0.5).astype(np.int64), 0, self.shape - 1)
+            last = np.clip(np.ceil((b - lo_cell) / self.cell - 0.5).astype(np.int64), 0, self.shape - 1)
+            if self.planar:
+                first[:, 2], last[:, 2] = 0, 0
+            mark_boxes(ask, first, last)
+        return ask
 
     def tree_cells(self, node_poses: np.ndarray, parent: np.ndarray | None = None) -> np.ndarray:
         """The cells of the tree's nodes (admissible poses); given the tree's ``parent``s,
@@ -924,6 +966,13 @@ def open_tour(cost: np.ndarray) -> list[int]:
                     order[a:b + 1] = order[a:b + 1][::-1]
                     improved = True
     return order[1:-1]
+
+
+@njit(cache=True)
+def mark_boxes(mask, first, last):
+    """Set ``mask`` over each box of cells ``first[i]..last[i]`` (inclusive, (M, 3))."""
+    for i in range(first.shape[0]):
+        mask[first[i, 0]:last[i, 0] + 1, first[i, 1]:last[i, 1] + 1, first[i, 2]:last[i, 2] + 1] = True
 
 
 @njit(cache=True)

@@ -143,6 +143,8 @@ class MeasurementPredictor:
         self.region = Region(self.lo, self.hi, float(tsdf.layer_z), self.block_lo, self.block_n)
         self.model = tsdf.band_model(float(sensor.noise_coeff))  # the integration's, repeated (eq. 14)
         self._view: MapView | None = None
+        #: the map's version (:attr:`GaussianTSDF.version`) at the snapshot; None before the first
+        self.map_version: int | None = None
         # the strict collision rule's memo of the voxels beside the surface, for the snapshot
         self._beside: np.ndarray | None = None
         self._work = (np.empty(0, np.int64), np.empty(0), np.empty(0))
@@ -150,6 +152,7 @@ class MeasurementPredictor:
     def refresh(self) -> None:
         """Take a new snapshot of the map (call after every integration)."""
         self._view = self.tsdf.view()
+        self.map_version = self.tsdf.version
         self._beside = None
 
     def predict(self, poses: np.ndarray, path: PathPrecision | None = None,

@@ -186,6 +186,13 @@ class GaussianTSDF:
         # planner, frontiers and coverage share the view; its recording, quality and saved mesh the mesh.
         self._map_view: MapView | None = None
         self._mesh: o3d.geometry.TriangleMesh | None = None
+        # The change log: the map's version (one per change) and, over the box of block keys
+        # seen so far, the version at which each block last changed (see changed_blocks).
+        self._version = 0
+        self._stamps = np.zeros((0, 0, 0), dtype=np.int64)
+        # frontiers' kept answer: (lo, hi, the version, each block's frontier voxel keys)
+        self._frontiers: tuple | None = None
+        self._stamp_origin = np.zeros(3, dtype=np.int64)
 
     # ------------------------------------------------------------------ storage
     @property
@@ -232,8 +239,9 @@ class GaussianTSDF:
         Every change of the map goes through here first."""
         self._map_view = None
         self._mesh = None
-        hashmap = self._grid.hashmap()
         keys = np.ascontiguousarray(keys, dtype=np.int32)
+        self._stamp(keys)
+        hashmap = self._grid.hashmap()
         buf, found = hashmap.find(o3c.Tensor.from_numpy(keys))
         buf, found = buf.numpy().astype(np.int64), found.numpy().astype(bool)
         if found.all():
@@ -247,6 +255,37 @@ class GaussianTSDF:
         mean, precision, state = self._buffers()
         K.clear_blocks(buf[~found], self.block_resolution ** 3, mean, precision, state)
         return buf
+
+    def _stamp(self, keys: np.ndarray) -> None:
+        """A new version of the map, in which the blocks ``keys`` (M, 3) change."""
+        self._version += 1
+        if not len(keys):
+            return
+        lo, hi = keys.min(axis=0).astype(np.int64), keys.max(axis=0).astype(np.int64)
+        old_lo, old_hi = self._stamp_origin, self._stamp_origin + np.array(self._stamps.shape) - 1
+        if self._stamps.size == 0 or np.any(lo < old_lo) or np.any(hi > old_hi):  # grow the box
+            new_lo = lo if self._stamps.size == 0 else np.minimum(lo, old_lo)
+            new_hi = hi if self._stamps.size == 0 else np.maximum(hi, old_hi)
+            grown = np.zeros(tuple(new_hi - new_lo + 1), dtype=np.int64)
+            if self._stamps.size:
+                o = old_lo - new_lo
+                grown[o[0]:o[0] + self._stamps.shape[0], o[1]:o[1] + self._stamps.shape[1],
+                      o[2]:o[2] + self._stamps.shape[2]] = self._stamps
+            self._stamps, self._stamp_origin = grown, new_lo
+        k = keys.astype(np.int64) - self._stamp_origin
+        self._stamps[k[:, 0], k[:, 1], k[:, 2]] = self._version
+
+    @property
+    def version(self) -> int:
+        """The map's version: it grows by one with every change (an integration, a marking
+        of the robot's body as free, a load)."""
+        return self._version
+
+    def changed_blocks(self, since: int) -> np.ndarray:
+        """Keys (M, 3) int64 of the blocks that changed after version ``since`` (all of them
+        for ``since`` 0): what a cache of answers about the map, made at version ``since``,
+        must look at again."""
+        return np.argwhere(self._stamps > since) + self._stamp_origin
 
     def _active(self) -> tuple[np.ndarray, np.ndarray]:
         """(keys (M, 3) int32, buffer indices (M,)) of all allocated blocks."""
@@ -503,11 +542,34 @@ class GaussianTSDF:
 
     def frontiers(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Centres (N, 3) of frontier voxels inside ``lo..hi``: unseen voxels face-adjacent to
-        seen-free ones (Sec. V).  In the 2D slice mode only in-layer neighbours count."""
-        v = self.view()
-        keys = np.unique(frontier_keys(v, np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64),
-                                       self.slice_height is not None))
-        return voxels.unpack_voxel_keys(keys) * self.voxel_size
+        seen-free ones (Sec. V), sorted by key.  In the 2D slice mode only in-layer neighbours
+        count.
+
+        Each block's frontier voxels are kept, for the last bounds asked, and only the blocks
+        changed since (:meth:`changed_blocks`) and their face neighbours are scanned again
+        (a block's frontier voxels depend on its voxels and those next to it only): the
+        same voxels as scanning the whole map, for a cost that follows what changed."""
+        lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+        kept = self._frontiers
+        if kept is not None and np.array_equal(kept[0], lo) and np.array_equal(kept[1], hi):
+            per_block = kept[3]
+            changed = self.changed_blocks(kept[2])
+            around = np.vstack([np.zeros((1, 3), dtype=np.int64), FACE_STEPS])  # a block and its face neighbours
+            blocks = np.unique((changed[:, None, :] + around[None]).reshape(-1, 3), axis=0)
+        else:
+            per_block = {}
+            blocks = self._active()[0].astype(np.int64)
+        keys, counts = frontier_keys(self.view(), lo, hi, self.slice_height is not None, np.ascontiguousarray(blocks))
+        end = 0
+        for block, count in zip(map(tuple, blocks.tolist()), counts.tolist()):
+            if count:
+                per_block[block] = keys[end:end + count].copy()
+            else:
+                per_block.pop(block, None)
+            end += count
+        self._frontiers = (lo.copy(), hi.copy(), self._version, per_block)
+        every = np.concatenate(list(per_block.values())) if per_block else np.zeros(0, dtype=np.int64)
+        return voxels.unpack_voxel_keys(np.unique(every)) * self.voxel_size
 
     # --------------------------------------------------------------- statistics
     def statistics(self) -> MapStatistics:

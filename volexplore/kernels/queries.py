@@ -79,9 +79,17 @@ def _ball_free_one(q, points, radius, view, lo, hi, layer_z, r, reach, need, bod
     cx = int(round(px / vs))
     cy = int(round(py / vs))
     cz = int(round(pz / vs))
+    r2 = radius * radius
+    # The voxel at the centre first: unknown there (most of a grid over unseen space), it fails
+    # as the loop below would, without walking the ball's other voxels first.
+    ex, ey, ez = cx * vs - px, cy * vs - py, cz * vs - pz
+    bx, by, bz = cx * vs - body[0], cy * vs - body[1], 0.0 if planar else cz * vs - body[2]
+    if ex * ex + ey * ey + ez * ez <= r2 and bx * bx + by * by + bz * bz > r2:
+        idx = lookup(view, cx, cy, cz)
+        if idx < 0 or state[idx] == UNKNOWN:
+            return False
     if not planar and _free_blocks(view, cx - r - 1, cx + r + 1, cy - r - 1, cy + r + 1, cz - r - 1, cz + r + 1):
         return True  # the ball and the voxels beside it lie in blocks all seen free
-    r2 = radius * radius
     reach2 = reach * reach
     rz = 0 if planar else r
     for dz in range(-rz, rz + 1):
@@ -231,61 +239,62 @@ def _near_tsdf_one(q, points, tolerance, view, offsets):
 
 
 @njit(cache=True, error_model="numpy")
-def frontier_keys(view, lo, hi, planar):
+def frontier_keys(view, lo, hi, planar, blocks):
     """Packed keys (:func:`voxel_key`, with repeats) of the unseen voxels inside the
-    bounds that are face-adjacent to a seen-free voxel: the frontiers of Sec. V.  With
-    ``planar`` (the 2D slice) only in-layer neighbours count.  Blocks whose voxels and
-    face neighbours all lie outside the bounds are skipped, in a block all seen free
+    bounds that are face-adjacent to a seen-free voxel of the blocks ``blocks`` (M, 3 block
+    keys): the frontiers of Sec. V that these blocks' free voxels border, and the count of
+    them each block gives (M,), in the order of ``blocks``.  With ``planar`` (the 2D slice)
+    only in-layer neighbours count.  A block that does not exist, or whose voxels and face
+    neighbours all lie outside the bounds, gives none; in a block all seen free
     (``block_free``) only the voxels on its faces can have an unseen neighbour, and a
-    neighbour inside the same block is read without a look-up."""
-    key_origin, table, block_free, _, _, state, res, vs = view
+    neighbour inside the same block is read without a look-up.  A block's keys depend on its
+    own voxels and those of its six face-neighbour blocks only."""
+    state, res, vs = view.state, view.block_resolution, view.voxel_size
     out = np.empty(1024, dtype=np.int64)
+    counts = np.zeros(blocks.shape[0], dtype=np.int64)
     n = 0
     m = res - 1
     r2 = res * res
     steps = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
     n_steps = 4 if planar else 6
-    nx, ny, nz = table.shape
-    for tx in range(nx):
-        for ty in range(ny):
-            for tz in range(nz):
-                slot = table[tx, ty, tz]
-                if slot < 0:
+    for q in range(blocks.shape[0]):
+        bx, by, bz = blocks[q, 0] * res, blocks[q, 1] * res, blocks[q, 2] * res
+        slot = block_slot(view, bx, by, bz)
+        if slot < 0:
+            continue
+        # The block and its face neighbours (one voxel around it) against the bounds.
+        if not ((bx - 1) * vs <= hi[0] and (bx + res) * vs >= lo[0] and (by - 1) * vs <= hi[1]
+                and (by + res) * vs >= lo[1] and (bz - 1) * vs <= hi[2] and (bz + res) * vs >= lo[2]):
+            continue
+        first = n
+        base = slot * res * r2
+        free = view.block_free[slot]
+        for l in range(res * r2):
+            if state[base + l] != SEEN_FREE:
+                continue
+            lx, ly, lz = l & m, (l // res) & m, l // r2
+            if free and 0 < lx < m and 0 < ly < m and 0 < lz < m:
+                continue  # every face neighbour is in this block, and seen free
+            ix, iy, iz = bx + lx, by + ly, bz + lz
+            for s in range(n_steps):
+                jx, jy, jz = ix + steps[s, 0], iy + steps[s, 1], iz + steps[s, 2]
+                if not in_bounds(lo, hi, jx * vs, jy * vs, jz * vs):
                     continue
-                bx = (tx + key_origin[0]) * res
-                by = (ty + key_origin[1]) * res
-                bz = (tz + key_origin[2]) * res
-                # The block and its face neighbours (one voxel around it) against the bounds.
-                if not ((bx - 1) * vs <= hi[0] and (bx + res) * vs >= lo[0] and (by - 1) * vs <= hi[1]
-                        and (by + res) * vs >= lo[1] and (bz - 1) * vs <= hi[2] and (bz + res) * vs >= lo[2]):
+                kx, ky, kz = lx + steps[s, 0], ly + steps[s, 1], lz + steps[s, 2]
+                if 0 <= kx < res and 0 <= ky < res and 0 <= kz < res:
+                    idx = base + (kz * res + ky) * res + kx  # in the same block
+                else:
+                    idx = lookup(view, jx, jy, jz)
+                if idx >= 0 and state[idx] != UNKNOWN:
                     continue
-                base = slot * res * r2
-                free = block_free[slot]
-                for l in range(res * r2):
-                    if state[base + l] != SEEN_FREE:
-                        continue
-                    lx, ly, lz = l & m, (l // res) & m, l // r2
-                    if free and 0 < lx < m and 0 < ly < m and 0 < lz < m:
-                        continue  # every face neighbour is in this block, and seen free
-                    ix, iy, iz = bx + lx, by + ly, bz + lz
-                    for s in range(n_steps):
-                        jx, jy, jz = ix + steps[s, 0], iy + steps[s, 1], iz + steps[s, 2]
-                        if not in_bounds(lo, hi, jx * vs, jy * vs, jz * vs):
-                            continue
-                        kx, ky, kz = lx + steps[s, 0], ly + steps[s, 1], lz + steps[s, 2]
-                        if 0 <= kx < res and 0 <= ky < res and 0 <= kz < res:
-                            idx = base + (kz * res + ky) * res + kx  # in the same block
-                        else:
-                            idx = lookup(view, jx, jy, jz)
-                        if idx >= 0 and state[idx] != UNKNOWN:
-                            continue
-                        if n == out.shape[0]:
-                            grown = np.empty(2 * n, dtype=np.int64)
-                            grown[:n] = out
-                            out = grown
-                        out[n] = voxel_key(jx, jy, jz)
-                        n += 1
-    return out[:n]
+                if n == out.shape[0]:
+                    grown = np.empty(2 * n, dtype=np.int64)
+                    grown[:n] = out
+                    out = grown
+                out[n] = voxel_key(jx, jy, jz)
+                n += 1
+        counts[q] = n - first
+    return out[:n], counts
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
