@@ -328,6 +328,14 @@ def test_frontiers_are_unseen_voxels_next_to_seen_free_ones(planar):
     assert key(found) == key(expected) and len(found) == len(expected)
 
 
+def test_unique_keys_is_numpys_unique():
+    from volexplore.kernels.voxels import unique_keys
+
+    rng = np.random.default_rng(0)
+    for x in (np.zeros(0, np.int64), np.array([5]), rng.integers(-50, 50, 1000), rng.integers(0, 2 ** 62, 5000)):
+        assert np.array_equal(unique_keys(x), np.unique(x)) and unique_keys(x).dtype == np.int64
+
+
 def test_kept_frontiers_follow_a_change_in_the_next_block():
     """``frontiers`` keeps each block's frontier voxels and scans again the changed blocks and
     their face neighbours: voxel (7, 0, 0), the last of block 0 along x, seen free, borders

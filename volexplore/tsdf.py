@@ -569,7 +569,7 @@ class GaussianTSDF:
             end += count
         self._frontiers = (lo.copy(), hi.copy(), self._version, per_block)
         every = np.concatenate(list(per_block.values())) if per_block else np.zeros(0, dtype=np.int64)
-        return voxels.unpack_voxel_keys(np.unique(every)) * self.voxel_size
+        return voxels.unpack_voxel_keys(voxels.unique_keys(every)) * self.voxel_size
 
     # --------------------------------------------------------------- statistics
     def statistics(self) -> MapStatistics:

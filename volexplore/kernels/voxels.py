@@ -40,6 +40,14 @@ def unpack_voxel_keys(keys: np.ndarray) -> np.ndarray:
     return np.stack([(keys >> 42) & mask, (keys >> 21) & mask, keys & mask], axis=1) - KEY_OFFSET
 
 
+def unique_keys(keys: np.ndarray) -> np.ndarray:
+    """The distinct values of a 1-D int64 array of packed keys, sorted: ``np.unique``'s
+    answer by a sort (numpy 2.4's ``np.unique`` hashes plain integer arrays, 1.2 s against
+    0.02 s for 700 000 keys on this class of host)."""
+    keys = np.sort(np.asarray(keys, dtype=np.int64))
+    return keys[np.concatenate(([True], keys[1:] != keys[:-1]))] if len(keys) else keys
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def block_shift(res):
     """log2 of the (power-of-two) block resolution."""
