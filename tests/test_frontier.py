@@ -122,10 +122,7 @@ def test_the_kept_answers_of_the_global_layer_are_those_of_the_whole_map(scene_n
         assert np.array_equal(kept, fresh), rec.step
         checked.append(int(fresh.sum()))
         tsdf, lo, hi = grid.predictor.tsdf, grid.predictor.lo, grid.predictor.hi
-        frontiers = tsdf.frontiers(lo, hi)
-        kept_frontiers, tsdf._frontiers = tsdf._frontiers, None  # a scan of every block
-        assert np.array_equal(frontiers, tsdf.frontiers(lo, hi)), rec.step
-        tsdf._frontiers = kept_frontiers
+        assert np.array_equal(tsdf.frontiers(lo, hi), tsdf.frontiers(lo, hi, rescan=True)), rec.step
 
     checked = []
     explorer.run(on_step)

@@ -540,7 +540,7 @@ class GaussianTSDF:
         extent = (ix[0] * vs - vs / 2, ix[-1] * vs + vs / 2, iy[0] * vs - vs / 2, iy[-1] * vs + vs / 2)
         return mean.reshape(shape), var.reshape(shape), state.reshape(shape), extent
 
-    def frontiers(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    def frontiers(self, lo: np.ndarray, hi: np.ndarray, rescan: bool = False) -> np.ndarray:
         """Centres (N, 3) of frontier voxels inside ``lo..hi``: unseen voxels face-adjacent to
         seen-free ones (Sec. V), sorted by key.  In the 2D slice mode only in-layer neighbours
         count.
@@ -548,10 +548,11 @@ class GaussianTSDF:
         Each block's frontier voxels are kept, for the last bounds asked, and only the blocks
         changed since (:meth:`changed_blocks`) and their face neighbours are scanned again
         (a block's frontier voxels depend on its voxels and those next to it only): the
-        same voxels as scanning the whole map, for a cost that follows what changed."""
+        same voxels as scanning the whole map, for a cost that follows what changed.
+        ``rescan``: scan every block (the kept voxels are replaced)."""
         lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
         kept = self._frontiers
-        if kept is not None and np.array_equal(kept[0], lo) and np.array_equal(kept[1], hi):
+        if not rescan and kept is not None and np.array_equal(kept[0], lo) and np.array_equal(kept[1], hi):
             per_block = kept[3]
             changed = self.changed_blocks(kept[2])
             around = np.vstack([np.zeros((1, 3), dtype=np.int64), FACE_STEPS])  # a block and its face neighbours
