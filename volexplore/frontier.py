@@ -116,7 +116,8 @@ class WavefrontGrid:
         ``was`` to ``body`` can change: those whose centre lies within the rule's reach and
         two voxels more (a face neighbour, the fast path's blocks, rounding) of them."""
         vs, res = tsdf.voxel_size, tsdf.block_resolution
-        margin = (2.0 + math.ceil((self.clearance + 0.87 * vs) / vs)) * vs  # reach: radius + half a diagonal
+        reach = self.clearance + 0.5 * math.sqrt(3.0) * vs  # the rule's: the radius and half a voxel diagonal
+        margin = (2.0 + math.ceil(reach / vs)) * vs
         ask = np.zeros(self.shape, dtype=bool)
         boxes = [(blocks * res * vs - margin, (blocks * res + res - 1) * vs + margin)] if len(blocks) else []
         for p in (was, body):  # the robot's own ball (exempt), around where it stood and stands
