@@ -41,6 +41,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from .config import Config, FrontierPlannerConfig, mode_default
+from .kernels.voxels import FACE_STEPS
 from .planner import Plan, PrimitiveTree, branch
 from .predictor import MeasurementPredictor
 from .robot import T_BODY_CAMERA, MotionPrimitive, full_turn
@@ -49,8 +50,6 @@ from .se3 import pose_from_xyz_yaw
 #: cos(2 degrees): two headings this close are one (:meth:`FrontierPlanner._cycles`).
 _COS_2_DEG = math.cos(math.radians(2.0))
 
-#: Neighbour offsets of a cell (6-connected: the wavefront's steps).
-_FACES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
 
 
 class WavefrontGrid:
@@ -156,7 +155,7 @@ class WavefrontGrid:
 
     def neighbours(self, cell: np.ndarray) -> np.ndarray:
         """The face neighbours (K, 3) of ``cell`` inside the grid (the wavefront's steps)."""
-        around = cell + _FACES
+        around = cell + FACE_STEPS
         return around[np.all((around >= 0) & (around < self.shape), axis=1)]
 
     def near(self, mask: np.ndarray, reach: float) -> np.ndarray:
@@ -991,7 +990,7 @@ def wavefront(free, goal):
                     dist[i, j, k] = 0.0
                     queue[tail, 0], queue[tail, 1], queue[tail, 2] = i, j, k
                     tail += 1
-    steps = _FACES
+    steps = FACE_STEPS
     while head < tail:
         i, j, k = queue[head, 0], queue[head, 1], queue[head, 2]
         head += 1

@@ -34,7 +34,7 @@ import open3d as o3d
 
 from .kernels import integration as K
 from .kernels import voxels
-from .kernels.voxels import MapView
+from .kernels.voxels import FACE_STEPS, MapView
 from .kernels.queries import exact_sum, frontier_keys, seen_and_precisions, select_voxels
 from .config import Config
 from .errors import ConfigError, InputError, MapFileError, check_number
@@ -991,10 +991,6 @@ def build_tsdf(config: Config, slice_height: float | None = None, *, exploring: 
                             block_resolution=m.block_resolution, slice_height=slice_height)
     except ValueError as exc:
         raise ConfigError(f"map: {exc}") from exc
-
-
-#: The six face neighbours of a voxel, in voxel index steps.
-FACE_STEPS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
 
 
 def _average_by_index(index: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -40,6 +40,10 @@ def unpack_voxel_keys(keys: np.ndarray) -> np.ndarray:
     return np.stack([(keys >> 42) & mask, (keys >> 21) & mask, keys & mask], axis=1) - KEY_OFFSET
 
 
+#: The six face neighbours of a voxel (or a block, or a wavefront cell), in index steps.
+FACE_STEPS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.int64)
+
+
 def unique_keys(keys: np.ndarray) -> np.ndarray:
     """The distinct values of a 1-D int64 array of packed keys, sorted: ``np.unique``'s
     answer by a sort (numpy 2.4's ``np.unique`` hashes plain integer arrays, 1.2 s against
