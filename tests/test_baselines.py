@@ -69,6 +69,33 @@ def test_frontier_voxels_cluster_by_face_edge_and_corner_contact():
     assert len(cluster_frontiers(np.zeros((0, 3)), VOXEL)) == 0
 
 
+def test_frontier_clusters_are_the_connected_components_of_scipys_label():
+    """The union-find over the voxels (no box of the whole map) gives ``ndimage.label``'s
+    26-connected components of the voxels' box, ranked by size as before (ties by their first
+    voxel in raster order): 200 random sets, 2D and 3D, with repeated voxels."""
+    from scipy import ndimage
+
+    def by_label(centres):
+        idx = np.round(centres / VOXEL).astype(np.int64)
+        idx -= idx.min(axis=0)
+        occupied = np.zeros(idx.max(axis=0) + 1, dtype=bool)
+        occupied[tuple(idx.T)] = True
+        labels, _ = ndimage.label(occupied, structure=np.ones((3, 3, 3), dtype=bool))
+        of_voxel = labels[tuple(idx.T)] - 1
+        sizes = np.bincount(of_voxel)
+        rank = np.empty(len(sizes), dtype=np.int64)
+        rank[np.argsort(-sizes, kind="stable")] = np.arange(len(sizes))
+        return rank[of_voxel]
+
+    rng = np.random.default_rng(0)
+    for trial in range(200):
+        extent = rng.integers(1, 12, 3)
+        if trial % 3 == 0:
+            extent[2] = 1  # the 2D slice
+        idx = rng.integers(0, extent, (int(rng.integers(1, 400)), 3)) + rng.integers(-50, 50, 3)
+        assert np.array_equal(cluster_frontiers(idx * VOXEL, VOXEL), by_label(idx * VOXEL)), trial
+
+
 # --------------------------------------------------------------------- NBV gain
 def slice_map(free_radius=0.2, slice_height=0.5, wall_z=(0.5,)):
     """A 2D slice map: seen free around the origin (``free_radius``), and an occupied wall

@@ -183,12 +183,14 @@ class WavefrontGrid:
         return (h >= near) & (h <= far) & (np.abs(o[2]) <= h * slope)
 
     @staticmethod
-    def within(mask: np.ndarray, footprint: np.ndarray) -> np.ndarray:
+    def within(mask: np.ndarray, footprint: np.ndarray, cells: np.ndarray | None = None) -> np.ndarray:
         """Cells with a cell of ``mask`` at an offset of ``footprint`` (symmetric).  Filtered
         over the box of ``mask``'s cells grown by the footprint only (nothing outside it can
-        be reached: a cluster is small against the grid, the 3D footprint has ~850 cells)."""
+        be reached: a cluster is small against the grid, the 3D footprint has ~850 cells).
+        ``cells``: the (N, 3) indices of ``mask``'s cells, where the caller has them (spares a
+        search of the whole grid)."""
         out = np.zeros(mask.shape, dtype=bool)
-        idx = np.argwhere(mask)
+        idx = np.argwhere(mask) if cells is None else cells
         if not len(idx):
             return out
         half = np.array(footprint.shape) // 2
@@ -227,14 +229,69 @@ def cluster_frontiers(centres: np.ndarray, voxel_size: float) -> np.ndarray:
         return np.zeros(0, dtype=np.int64)
     idx = np.round(np.asarray(centres, dtype=np.float64) / voxel_size).astype(np.int64)
     idx -= idx.min(axis=0)
-    occupied = np.zeros(idx.max(axis=0) + 1, dtype=bool)
-    occupied[tuple(idx.T)] = True
-    labels, _ = ndimage.label(occupied, structure=np.ones((3, 3, 3), dtype=bool))
-    of_voxel = labels[tuple(idx.T)] - 1
+    extent = idx.max(axis=0) + 1
+    # The components by union-find over the voxels sorted in raster order (their box's C
+    # order), numbered by their first voxel in that order, as ``ndimage.label`` of the box
+    # numbers them; without the box (the whole building's is 67 million voxels).
+    lin = np.ravel_multi_index(tuple(idx.T), tuple(int(e) for e in extent))
+    order = np.argsort(lin, kind="stable")
+    of_voxel = np.empty(len(lin), dtype=np.int64)
+    of_voxel[order] = connected_voxels(lin[order], extent)
     sizes = np.bincount(of_voxel)
     rank = np.empty(len(sizes), dtype=np.int64)
     rank[np.argsort(-sizes, kind="stable")] = np.arange(len(sizes))
     return rank[of_voxel]
+
+
+@njit(cache=True)
+def connected_voxels(lin, extent):
+    """26-connected components of voxels given by their raster indices ``lin`` (sorted,
+    repeats allowed) into the box ``extent``: each voxel's component, numbered 0.. by its
+    first voxel in raster order."""
+    n = lin.shape[0]
+    root = np.arange(n)
+    ny, nz = extent[1], extent[2]
+    for i in range(n):
+        x, rest = divmod(lin[i], ny * nz)
+        y, z = divmod(rest, nz)
+        for dx in range(0, 2):
+            for dy in range(-1, 2):
+                for dz in range(-1, 2):
+                    if dx == 0 and (dy < 0 or (dy == 0 and dz <= 0)):
+                        continue  # the 13 neighbours after this voxel in raster order
+                    a, b, c = x + dx, y + dy, z + dz
+                    if a >= extent[0] or b < 0 or b >= ny or c < 0 or c >= nz:
+                        continue
+                    j = np.searchsorted(lin, (a * ny + b) * nz + c)
+                    if j < n and lin[j] == (a * ny + b) * nz + c:
+                        _union(root, i, j)
+        if i + 1 < n and lin[i + 1] == lin[i]:
+            _union(root, i, i + 1)  # the same voxel twice
+    label = np.full(n, -1, dtype=np.int64)
+    out = np.empty(n, dtype=np.int64)
+    count = 0
+    for i in range(n):
+        r = _find(root, i)
+        if label[r] < 0:
+            label[r] = count
+            count += 1
+        out[i] = label[r]
+    return out
+
+
+@njit(cache=True, inline="always")
+def _find(root, i):
+    while root[i] != i:
+        root[i] = root[root[i]]
+        i = root[i]
+    return i
+
+
+@njit(cache=True, inline="always")
+def _union(root, i, j):
+    a, b = _find(root, i), _find(root, j)
+    if a != b:
+        root[max(a, b)] = min(a, b)
 
 
 @dataclass
@@ -520,7 +577,7 @@ class FrontierPlanner:
         for mine, voxels in candidates:
             mask = np.zeros(self.grid.shape, dtype=bool)
             mask[tuple(mine.T)] = True
-            goal = self.grid.within(mask, self._sight) & here.free
+            goal = self.grid.within(mask, self._sight, mine) & here.free
             if tier == "range":
                 if np.isfinite(here.from_robot[goal]).any():
                     continue  # the footprint tier's: it has reachable cells there
@@ -711,8 +768,10 @@ class FrontierPlanner:
         with at least ``min_cluster`` such voxels (``small``: with some, but fewer; ``far``:
         not given up on from afar either, :attr:`far_tries`)."""
         out = []
-        for k in range(int(labels.max()) + 1 if len(labels) else 0):
-            mine = np.flatnonzero(labels == k)
+        order = np.argsort(labels, kind="stable")  # each cluster's voxels, in their order
+        ends = np.cumsum(np.bincount(labels)) if len(labels) else np.zeros(0, dtype=np.int64)
+        for k in range(len(ends)):
+            mine = order[ends[k - 1] if k else 0:ends[k]]
             live = mine[self.tries[tuple(cells[mine].T)] < self.config.max_tries]
             if far:
                 live = live[self.far_tries[tuple(cells[live].T)] < self.config.max_tries]
@@ -898,7 +957,7 @@ class FrontierPlanner:
         """The cells a look-around at ``cell`` sees: the part of a cluster a visit there tried."""
         mask = np.zeros(self.grid.shape, dtype=bool)
         mask[tuple(cell)] = True
-        return self.grid.within(mask, self._sight)
+        return self.grid.within(mask, self._sight, np.asarray(cell).reshape(1, 3))
 
     def _around(self, cell: np.ndarray) -> np.ndarray:
         """The cells within ``reach`` of ``cell`` (per axis): a look-around there covers them."""
