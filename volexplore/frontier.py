@@ -193,12 +193,18 @@ class WavefrontGrid:
         idx = np.argwhere(mask) if cells is None else cells
         if not len(idx):
             return out
-        half = np.array(footprint.shape) // 2
-        lo = np.maximum(idx.min(axis=0) - half, 0)
-        hi = np.minimum(idx.max(axis=0) + half + 1, mask.shape)
-        box = tuple(slice(a, b) for a, b in zip(lo, hi))
+        box = WavefrontGrid.box(idx, footprint, mask.shape)
         out[box] = ndimage.maximum_filter(mask[box].astype(np.uint8), footprint=footprint, mode="constant") > 0
         return out
+
+    @staticmethod
+    def box(cells: np.ndarray, footprint: np.ndarray, shape) -> tuple[slice, ...]:
+        """The box of grid ``shape`` that holds ``cells`` (N, 3; N > 0) grown by ``footprint``:
+        where :meth:`within` can mark cells."""
+        half = np.array(footprint.shape) // 2
+        lo = np.maximum(cells.min(axis=0) - half, 0)
+        hi = np.minimum(cells.max(axis=0) + half + 1, shape)
+        return tuple(slice(int(a), int(b)) for a, b in zip(lo, hi))
 
     def nearest_node(self, node_poses: np.ndarray, dist: np.ndarray, leave_root: bool = False) -> int:
         """The tree node nearest the goals along the wavefront ``dist`` (cell steps from the
@@ -578,18 +584,21 @@ class FrontierPlanner:
             mask = np.zeros(self.grid.shape, dtype=bool)
             mask[tuple(mine.T)] = True
             goal = self.grid.within(mask, self._sight, mine) & here.free
+            box = self.grid.box(mine, self._sight, goal.shape)  # where the footprint's goal cells lie
             if tier == "range":
-                if np.isfinite(here.from_robot[goal]).any():
+                if np.isfinite(here.from_robot[box][goal[box]]).any():
                     continue  # the footprint tier's: it has reachable cells there
                 goal = self._seeing_in_range(voxels, here)
                 if goal is None:
                     continue  # no reachable cell sees it now: left for later (the map grows)
-            elif self.ray_cast_viewpoints and tier == "footprint" and goal.any():  # (small: their own ray cast)
-                goal = self._seeing(goal, voxels, here)
+                box = (slice(None),) * 3
+            elif self.ray_cast_viewpoints and tier == "footprint" and goal[box].any():  # (small: their own ray cast)
+                goal = self._seeing(goal, voxels, here, box)
                 if goal is None:  # no known-free cell sees it: given up on at once
                     self._tried(mask, "no viewpoint sees it (ray cast through the map)", give_up=True)
                     continue
-            d = here.from_robot[goal].min() if goal.any() else math.inf
+            inside = goal[box]
+            d = here.from_robot[box][inside].min() if inside.any() else math.inf
             if math.isfinite(d):
                 ranked.append((d, len(mine), mask, goal))
         ranked.sort(key=lambda r: (r[0], -r[1]))
@@ -779,7 +788,8 @@ class FrontierPlanner:
                 out.append((cells[live], frontiers[live]))
         return out
 
-    def _seeing(self, goal: np.ndarray, voxels: np.ndarray, here: Replan) -> np.ndarray | None:
+    def _seeing(self, goal: np.ndarray, voxels: np.ndarray, here: Replan,
+                box: tuple[slice, ...] | None = None) -> np.ndarray | None:
         """The cells of ``goal`` (the known-free cells within the look-around's sight of a
         cluster) from which a level turn in place sees at least ``min_cluster`` of its voxels
         (centres ``voxels``; all of them where fewer) by a ray cast through the map
@@ -790,8 +800,9 @@ class FrontierPlanner:
         reachable ones all (as without the test); None where no cell of ``goal`` sees
         enough.  At most ``_SEE_CELLS`` cells of each kind are tested (spread over the rest
         beyond the nearest), each against at most ``_SEE_VOXELS`` of the voxels (evenly
-        spread, the count scaled up)."""
-        idx = np.argwhere(goal)
+        spread, the count scaled up).  ``box``: the part of the grid that holds ``goal``'s cells."""
+        box = (slice(None),) * 3 if box is None else box
+        idx = np.argwhere(goal[box]) + [b.start or 0 for b in box]
         d = here.from_robot[tuple(idx.T)]
         reachable = np.isfinite(d)
         near = idx[reachable][np.argsort(d[reachable], kind="stable")]
