@@ -243,6 +243,50 @@ def test_3d_coverage_of_a_box_room(box_room):
     assert full > 0.95 and full > one
 
 
+def test_the_kept_answer_is_the_whole_maps_after_every_change(box_room, rooms, tmp_path):
+    """``observed_mask`` keeps its answer and asks again only the unobserved elements near the
+    blocks changed since (a voxel's state never goes back to unknown): after each view of the
+    box room (3D, at two tolerances, on points moved off the surface) and of the two rooms
+    (2D), the mask equals a fresh copy's, which asks the whole map, and in 3D a KD-tree query
+    of the TSDF voxel centres.  A map that is not the kept one is asked in full."""
+    scene, box_obs = box_room
+    camera = vx.PinholeCamera.from_fov(48, 48, 90.0, 90.0, min_range=0.3, max_range=RANGE)
+    rng = np.random.default_rng(1)
+    obs = ObservableSet.load(box_obs.save(tmp_path / "box.npz"))  # a copy, its points moved
+    obs.surface_points = obs.surface_points + rng.uniform(-0.5, 0.5, obs.surface_points.shape) * VOX3
+    fresh = lambda o, t, **kw: ObservableSet.load(o.save(tmp_path / "obs.npz")).observed_mask(t, **kw)
+    centres = CENTRE + rng.uniform(-0.5, 0.5, (6, 3))
+    for tol in (None, 1.5 * VOX3):
+        tsdf = vx.GaussianTSDF(VOX3, trunc_pos=0.3)
+        for k in range(6):
+            cube_views(scene, camera, tsdf, centres[k], which=[k])
+            kept = obs.observed_mask(tsdf, tol)
+            np.testing.assert_array_equal(kept, fresh(obs, tsdf, tolerance=tol))
+            d, _ = cKDTree(tsdf.voxels(state=VoxelState.TSDF)[0]).query(
+                obs.surface_points, distance_upper_bound=(tol or 2 * VOX3) + 1e-9)
+            np.testing.assert_array_equal(kept, np.isfinite(d))
+            assert 0 < kept.sum() < kept.size
+    # Narrow views change a few blocks each: an element whose own block is not among them
+    # is observed by a voxel of the next block.
+    narrow = vx.PinholeCamera.from_fov(4, 4, 6.0, 6.0, min_range=0.3, max_range=RANGE)
+    tsdf = vx.GaussianTSDF(VOX3, trunc_pos=0.3)
+    for k in range(40):
+        T = pose_from_xyz_yaw(*(CENTRE + rng.uniform(-0.5, 0.5, 3)), rng.uniform(0, 2 * math.pi))
+        T = sensor_pose(T)
+        tsdf.integrate(scene.render_depth(narrow, T), narrow, T)
+        np.testing.assert_array_equal(obs.observed_mask(tsdf), fresh(obs, tsdf))
+    assert 0 < obs.observed_mask(tsdf).sum()
+    assert not obs.observed_mask(vx.GaussianTSDF(VOX3, trunc_pos=0.3)).any()
+    scene2, obs2 = rooms
+    sensor = vx.RowSensor(181, 58.0, min_range=0.5, max_range=RANGE)
+    tsdf2 = vx.GaussianTSDF(RES, trunc_pos=0.3, slice_height=scene2.slice_height)
+    for yaw_deg in range(0, 360, 45):
+        x, y = START_2D[0] + 0.3 * math.cos(yaw_deg), START_2D[1] + 0.2 * math.sin(yaw_deg)
+        T = sensor_pose(pose_from_xyz_yaw(x, y, scene2.slice_height, math.radians(yaw_deg)))
+        tsdf2.integrate(scene2.render_depth(sensor, T), sensor, T)
+        np.testing.assert_array_equal(obs2.observed_mask(tsdf2), fresh(obs2, tsdf2))
+
+
 def test_3d_start_in_collision_is_an_error(box_room):
     scene, _ = box_room
     with pytest.raises(VolexploreError, match=r"in collision: its distance to the surface is 0.100 m"):

@@ -224,6 +224,34 @@ def test_statistics_and_entropy():
     assert tsdf.average_entropy() == pytest.approx(tsdf.entropy() / n_tsdf)
 
 
+def test_the_kept_statistics_are_those_of_one_pass_over_the_map_bit_for_bit(tmp_path):
+    """``statistics`` keeps its totals (Fig. 5; the entropy of eq. 20 as an exact integer sum)
+    and reads again only the blocks changed since its last call: after every change of a
+    run of integrations and markings of the body as free (some calls skipped, so that a
+    block changes twice between two calls), they are those of a fresh copy of the map read in
+    one pass, bit for bit, and the entropy is fsum's over the voxels' variances."""
+    from volexplore.mapping import scripted_views
+
+    scene = vx.Scene.load("office")
+    cam = vx.PinholeCamera.from_fov(80, 60, 58.0, min_range=0.5, max_range=4.5)
+    rng = np.random.default_rng(5)
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+    poses = scripted_views(scene, 8)
+    for i, T in enumerate(poses):
+        tsdf.integrate(scene.render_depth(cam, T, rng=rng), cam, T)
+        tsdf.mark_free(T[None, :3, 3], 0.3)
+        if i % 3 == 1:
+            continue  # this change and the next one wait for the same call
+        kept = tsdf.statistics()
+        fresh = vx.GaussianTSDF.load(tsdf.save(tmp_path / f"map{i}.npz")).statistics()
+        assert kept == fresh, i
+        _, _, var, state = tsdf.voxels()
+        assert kept.seen_cells == len(state) and kept.tsdf_cells == int(np.sum(state == VoxelState.TSDF))
+        terms = 0.5 * np.log(2 * np.pi * np.e * var[state == VoxelState.TSDF])
+        assert kept.entropy == pytest.approx(math.fsum(terms), rel=1e-12, abs=1e-9)
+    assert tsdf.num_blocks > 100
+
+
 def test_extracted_mesh_lies_on_the_wall():
     cam = small_camera()
     tsdf = vx.GaussianTSDF(VOXEL)

@@ -74,6 +74,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import weakref
 from pathlib import Path
 from typing import Optional, Union
 
@@ -272,6 +273,10 @@ class ObservableSet:
         self.params = dict(params or {})
         self.timings = dict(timings or {})
         self.scene_name = str(scene_name)
+        # observed_mask's kept answer: (the map, its version, the tolerance, the mask); the
+        # elements grouped by the map block they lie in, for the blocks' size (_by_block)
+        self._kept: tuple | None = None
+        self._blocks: tuple | None = None
 
     def __repr__(self) -> str:
         kind = "2D free voxels" if self.is_2d else "3D surface points"
@@ -552,18 +557,63 @@ class ObservableSet:
         table (:func:`volexplore.kernels.queries.near_tsdf`), which is equivalent to a
         ``cKDTree`` query of ``tsdf.voxels(VoxelState.TSDF)`` with ``distance_upper_bound``
         but does not extract every voxel of the map.
+
+        The answer is kept for the next call with the same map: a voxel's state only ever
+        goes from unknown to seen free to TSDF, so an observed element stays observed, and
+        only the others near the blocks changed since (``tsdf.changed_blocks``) are asked again.
         """
         self._check_tsdf(tsdf)
         if self.is_2d:
-            if self.voxels.shape[0] == 0:
-                return np.zeros(0, dtype=bool)
-            _, _, state = tsdf.query(self.voxels * self.voxel_size)
+            points, tol = self.voxels * self.voxel_size, 0.0
+        else:
+            points = self.surface_points
+            tol = 2.0 * tsdf.voxel_size if tolerance is None else check_number("tolerance", tolerance, strict=False)
+        kept = self._kept
+        if kept is not None and kept[0]() is tsdf and kept[2] == tol and kept[1] <= tsdf.version:
+            mask = kept[3].copy()
+            ask = self._near_blocks(tsdf.changed_blocks(kept[1]), tsdf, tol)
+            ask = ask[~mask[ask]]
+        else:
+            mask = np.zeros(points.shape[0], dtype=bool)
+            ask = np.arange(points.shape[0])
+        if len(ask) and tsdf.num_blocks:
+            mask[ask] = self._observed(tsdf, points[ask], tol)
+        self._kept = (weakref.ref(tsdf), tsdf.version, tol, mask)
+        return mask.copy()
+
+    def _observed(self, tsdf: GaussianTSDF, points: np.ndarray, tol: float) -> np.ndarray:
+        """observed_mask's test of ``points``, asked of the whole map."""
+        if self.is_2d:
+            _, _, state = tsdf.query(points)
             return state != VoxelState.UNKNOWN
-        pts = self.surface_points
-        tol = 2.0 * tsdf.voxel_size if tolerance is None else check_number("tolerance", tolerance, strict=False)
-        if pts.shape[0] == 0 or tsdf.num_blocks == 0:
-            return np.zeros(pts.shape[0], dtype=bool)
-        return near_tsdf(np.ascontiguousarray(pts, dtype=np.float64), float(tol), tsdf.view())
+        return near_tsdf(np.ascontiguousarray(points, dtype=np.float64), float(tol), tsdf.view())
+
+    def _near_blocks(self, changed: np.ndarray, tsdf: GaussianTSDF, tol: float) -> np.ndarray:
+        """Indices of the elements whose answer a change of the blocks ``changed`` (M, 3) can
+        alter: those in a block within reach (the voxels within ``tol`` of an element lie in
+        its own block or the next ``reach`` ones along each axis)."""
+        res, vs = tsdf.block_resolution, tsdf.voxel_size
+        if self._blocks is None or self._blocks[0] != (vs, res):
+            points = self.voxels * vs if self.is_2d else self.surface_points
+            home = np.floor_divide(np.round(points / vs).astype(np.int64), res)
+            lo = home.min(axis=0) if len(home) else np.zeros(3, dtype=np.int64)
+            span = (home.max(axis=0) - lo + 1) if len(home) else np.ones(3, dtype=np.int64)
+            code = np.ravel_multi_index((home - lo).T, span)
+            order = np.argsort(code, kind="stable")
+            self._blocks = ((vs, res), lo, span, code[order], order)
+        _, lo, span, codes, order = self._blocks
+        if not len(changed) or not len(codes):
+            return np.zeros(0, dtype=np.int64)
+        reach = int(math.ceil((tol / vs + 1.0) / res))
+        steps = np.arange(-reach, reach + 1)
+        offsets = np.stack(np.meshgrid(steps, steps, steps, indexing="ij"), -1).reshape(-1, 3)
+        near = (changed[:, None, :] + offsets[None]).reshape(-1, 3) - lo
+        near = near[((near >= 0) & (near < span)).all(axis=1)]
+        near = np.unique(np.ravel_multi_index(near.T, span))
+        first, last = np.searchsorted(codes, near, "left"), np.searchsorted(codes, near, "right")
+        counts = last - first
+        runs = np.repeat(first - (np.cumsum(counts) - counts), counts)  # each run's start, less its offset
+        return order[np.arange(int(counts.sum())) + runs]
 
     def coverage(self, tsdf: GaussianTSDF) -> float:
         """Fraction in ``[0, 1]`` of the observable set that ``tsdf`` has observed

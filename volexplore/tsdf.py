@@ -35,7 +35,7 @@ import open3d as o3d
 from .kernels import integration as K
 from .kernels import voxels
 from .kernels.voxels import FACE_STEPS, MapView
-from .kernels.queries import exact_sum, frontier_keys, seen_and_precisions, select_voxels
+from .kernels.queries import exact_sum, exact_sum_scaled, frontier_keys, scaled_to_float, seen_and_precisions, select_voxels
 from .config import Config
 from .errors import ConfigError, InputError, MapFileError, check_number
 from .se3 import check_pose
@@ -193,6 +193,11 @@ class GaussianTSDF:
         # frontiers' kept answer: (lo, hi, the version, each block's frontier voxel keys)
         self._frontiers: tuple | None = None
         self._stamp_origin = np.zeros(3, dtype=np.int64)
+        # statistics' kept totals over the blocks as they were at version _stats_version: seen
+        # cells, TSDF cells and the entropy's exact sum (exact_sum_scaled; None: not finite).
+        # A block that changes after it is taken out (_allocate) and put back in (statistics).
+        self._stats_version = 0
+        self._stats_totals: tuple[int, int, int | None] = (0, 0, 0)
 
     # ------------------------------------------------------------------ storage
     @property
@@ -240,10 +245,11 @@ class GaussianTSDF:
         self._map_view = None
         self._mesh = None
         keys = np.ascontiguousarray(keys, dtype=np.int32)
-        self._stamp(keys)
         hashmap = self._grid.hashmap()
         buf, found = hashmap.find(o3c.Tensor.from_numpy(keys))
         buf, found = buf.numpy().astype(np.int64), found.numpy().astype(bool)
+        self._take_out_of_statistics(keys[found], buf[found])
+        self._stamp(keys)
         if found.all():
             return buf  # the common case once a region is mapped: one hash lookup
         missing = o3c.Tensor.from_numpy(np.ascontiguousarray(keys[~found]))
@@ -255,6 +261,28 @@ class GaussianTSDF:
         mean, precision, state = self._buffers()
         K.clear_blocks(buf[~found], self.block_resolution ** 3, mean, precision, state)
         return buf
+
+    def _take_out_of_statistics(self, keys: np.ndarray, buf: np.ndarray) -> None:
+        """Before the blocks ``keys`` (in buffer ``buf``) change: the kept statistics lose what
+        those of them that are in the totals hold (the others changed since, and wait)."""
+        if self._stats_version == 0 or not len(keys):
+            return
+        k = keys.astype(np.int64) - self._stamp_origin
+        kept = self._stamps[k[:, 0], k[:, 1], k[:, 2]] <= self._stats_version
+        if kept.any():
+            seen, n_tsdf, exact = self._block_totals(np.unique(buf[kept]))
+            total_seen, total_tsdf, total_exact = self._stats_totals
+            self._stats_totals = (total_seen - seen, total_tsdf - n_tsdf,
+                                  None if exact is None or total_exact is None else total_exact - exact)
+
+    def _block_totals(self, buf: np.ndarray) -> tuple[int, int, int | None]:
+        """(seen cells, TSDF cells, the exact sum of the TSDF cells' entropies, eq. 20) over the
+        blocks in buffer ``buf``."""
+        _, prec_buf, state_buf = self._buffers()
+        seen, prec = seen_and_precisions(np.ascontiguousarray(buf, dtype=np.int64), self.block_resolution ** 3,
+                                         state_buf, prec_buf)
+        terms = 0.5 * np.log(2.0 * math.pi * math.e / prec.astype(np.float64))
+        return int(seen), int(prec.size), exact_sum_scaled(terms)
 
     def _stamp(self, keys: np.ndarray) -> None:
         """A new version of the map, in which the blocks ``keys`` (M, 3) change."""
@@ -574,19 +602,32 @@ class GaussianTSDF:
 
     # --------------------------------------------------------------- statistics
     def statistics(self) -> MapStatistics:
-        """All of the map statistics of Fig. 5 from one pass over the allocated voxels."""
+        """All of the map statistics of Fig. 5.  Kept between calls: only the blocks that
+        changed since the last call are read again (the totals are exact integers, so the
+        result is that of one pass over every allocated voxel, bit for bit)."""
+        # The blocks changed since the last call go back into the totals (_allocate took them out).
+        changed = self.changed_blocks(self._stats_version)
+        if len(changed):
+            buf, found = self._grid.hashmap().find(o3c.Tensor.from_numpy(np.ascontiguousarray(changed, np.int32)))
+            seen, n_tsdf, exact = self._block_totals(buf.numpy().astype(np.int64)[found.numpy().astype(bool)])
+            total_seen, total_tsdf, total_exact = self._stats_totals
+            self._stats_totals = (total_seen + seen, total_tsdf + n_tsdf,
+                                  None if exact is None or total_exact is None else total_exact + exact)
+        self._stats_version = self._version
+        seen, n_tsdf, exact = self._stats_totals
+        # Differential entropy sum_i 1/2 log(2 pi e sigma_i^2) over the TSDF cells (eq. 20),
+        # exactly rounded (math.fsum's, bit for bit), so the total does not depend on the order
+        # of the blocks (Open3D's hash map hands them out in an order that may differ between runs).
+        entropy = scaled_to_float(exact) if exact is not None else self._entropy_in_one_pass()
+        return MapStatistics(tsdf_cells=n_tsdf, seen_cells=seen,
+                             entropy=entropy, average_entropy=entropy / n_tsdf if n_tsdf else math.nan)
+
+    def _entropy_in_one_pass(self) -> float:
+        """The entropy (eq. 20) from every allocated voxel (where a term is not finite)."""
         _, buf = self._active()
         _, prec_buf, state_buf = self._buffers()
-        seen, prec = seen_and_precisions(buf, self.block_resolution ** 3, state_buf, prec_buf)
-        prec = prec.astype(np.float64)
-        # Differential entropy sum_i 1/2 log(2 pi e sigma_i^2) over the TSDF cells (eq. 20).
-        # The sum is exactly rounded (math.fsum's, bit for bit), so the total does not depend on
-        # the order of the blocks (Open3D's hash map hands them out in an order that may differ
-        # between runs).
-        entropy = exact_sum(0.5 * np.log(2.0 * math.pi * math.e / prec))
-        n_tsdf = int(prec.size)
-        return MapStatistics(tsdf_cells=n_tsdf, seen_cells=int(seen),
-                             entropy=entropy, average_entropy=entropy / n_tsdf if n_tsdf else math.nan)
+        _, prec = seen_and_precisions(buf, self.block_resolution ** 3, state_buf, prec_buf)
+        return exact_sum(0.5 * np.log(2.0 * math.pi * math.e / prec.astype(np.float64)))
 
     @property
     def num_tsdf_cells(self) -> int:

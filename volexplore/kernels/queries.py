@@ -496,17 +496,30 @@ def exact_sum_bins(x):
     return bins
 
 
-def exact_sum(x: np.ndarray) -> float:
-    """``math.fsum(x)``, the correctly rounded sum of float64 values, from
-    :func:`exact_sum_bins` (15x faster on the office map's 0.7 million terms, README
-    "Planning speed"): the bins' integer total divided by a power of two is correctly
-    rounded too (Python's integer true division), so the result is fsum's, bit for bit.
-    Non-finite values go to fsum itself."""
+def exact_sum_scaled(x: np.ndarray) -> int | None:
+    """The exact sum of the float64 values ``x`` times ``2^-_SUM_EXP_LO``, an integer (sums of
+    these are exact too: the map keeps its entropy's total block by block this way); None
+    where a value is not finite."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     if not np.isfinite(x).all():
-        return math.fsum(x)
+        return None
     bins = exact_sum_bins(x)
     total = 0
     for k in np.flatnonzero(bins):
         total += int(bins[k]) << int(k)
+    return total
+
+
+def scaled_to_float(total: int) -> float:
+    """The float64 nearest ``total * 2^_SUM_EXP_LO`` (correctly rounded: Python's integer true
+    division), for a total of :func:`exact_sum_scaled`."""
     return total / (1 << -_SUM_EXP_LO)
+
+
+def exact_sum(x: np.ndarray) -> float:
+    """``math.fsum(x)``, the correctly rounded sum of float64 values, from
+    :func:`exact_sum_bins` (15x faster on the office map's 0.7 million terms, README
+    "Planning speed"): the bins' integer total divided by a power of two is correctly
+    rounded too, so the result is fsum's, bit for bit.  Non-finite values go to fsum itself."""
+    total = exact_sum_scaled(x)
+    return math.fsum(np.asarray(x, dtype=np.float64)) if total is None else scaled_to_float(total)
