@@ -6,6 +6,7 @@ starts once for the module (several seconds on two cores).
 
 import time
 
+import numpy as np
 import pytest
 
 from volexplore import sweep
@@ -192,6 +193,33 @@ def test_compare_writes_figures_and_table(sequential_sweep, tmp_path):
         for planner in PLANNERS_UNDER_TEST:
             assert f"| {scene} | {planner} | {len(SEEDS)}/{len(SEEDS)} | not reached ({len(SEEDS)}/{len(SEEDS)}) |" in table
     assert files["summary"] == tmp_path / "fig" / "summary.md"
+    assert not list((tmp_path / "fig").glob("completeness_*"))  # 2D runs measure no completeness
+
+
+def test_compare_draws_the_completeness_of_3d_runs(sequential_sweep, tmp_path):
+    """A 3D run's progress holds the completeness at its map logs (None between them): the
+    comparison draws it against simulated time and path length beside the coverage, each
+    run's curve the best value measured by then (NaN before the first)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from volexplore.compare import reached_by
+
+    rows = [{"step": k, "sim_time_s": float(k), "path_length_m": 0.5 * k, "coverage": 0.1 * k,
+             "completeness": {2: 0.3, 4: 0.6, 6: 0.5}.get(k)} for k in range(8)]
+    best = reached_by(rows, "sim_time_s", np.array([-1.0, 1.0, 2.5, 4.0, 6.5, 9.0]), "completeness")
+    np.testing.assert_array_equal(best, [np.nan, np.nan, 0.3, 0.6, 0.6, 0.6])
+    np.testing.assert_allclose(reached_by(rows, "path_length_m", np.array([0.0, 1.6])), [0.0, 0.3])
+    folder, _ = sequential_sweep
+    runs = [dict(r, scene="room3d") for r in read_table(folder / RUNS_FILE)]
+    progress = [dict(r, completeness=(0.1 * r["step"] if r["step"] % 2 == 0 else None))
+                for r in read_table(folder / PROGRESS_FILE)]
+    out = tmp_path / "sweep3d"
+    out.mkdir()
+    pq.write_table(pa.Table.from_pylist(runs), out / RUNS_FILE)
+    pq.write_table(pa.Table.from_pylist(progress), out / PROGRESS_FILE)
+    files = write_comparison(out, tmp_path / "fig")
+    assert files["completeness_room3d"].stat().st_size > 10_000 and files["coverage_room3d"].is_file()
 
 
 def test_time_to_coverage_and_spread():

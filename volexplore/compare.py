@@ -4,7 +4,8 @@ Per scene, one figure ``coverage_<scene>.png`` with coverage against simulated t
 against path length: for each planner the mean over its seeds as a line and the range
 (min to max over seeds) as a band.  A run's curve at ``x`` is the best coverage it had
 reached by ``x`` (after a run stops, its last value holds), so runs of different lengths
-average on one axis.  ``summary.md`` holds, per scene and planner, mean +- sample standard
+average on one axis.  3D scenes get ``completeness_<scene>.png`` too, the same curves of the
+reconstruction's completeness (measured at the runs' map logs; a curve starts at its first).  ``summary.md`` holds, per scene and planner, mean +- sample standard
 deviation over seeds of the simulated time to 90 % coverage (over the runs that reached
 it, with how many did not), final coverage, path length, median plan time, minimum
 clearance and (3D) completeness.  Only runs with ``status = "ok"`` enter; failed ones are
@@ -14,6 +15,7 @@ listed below the table.
 from __future__ import annotations
 
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -48,13 +50,21 @@ def time_to_coverage(progress: list[dict], target: float = COVERAGE_TARGET) -> f
     return None
 
 
-def reached_by(progress: list[dict], axis: str, grid: np.ndarray) -> np.ndarray:
-    """The best coverage a run had reached by each value of ``grid`` along ``axis``
-    (``"sim_time_s"`` or ``"path_length_m"``)."""
+def reached_by(progress: list[dict], axis: str, grid: np.ndarray, metric: str = "coverage") -> np.ndarray:
+    """The best value of ``metric`` (``"coverage"`` or ``"completeness"``) a run had reached by
+    each value of ``grid`` along ``axis`` (``"sim_time_s"`` or ``"path_length_m"``); NaN before
+    its first measurement."""
     x = np.array([r[axis] for r in progress], dtype=np.float64)
-    cov = np.maximum.accumulate(np.array([r["coverage"] if r["coverage"] is not None else 0.0 for r in progress]))
+    value = np.array([r.get(metric) if r.get(metric) is not None else np.nan for r in progress], dtype=np.float64)
+    best = np.fmax.accumulate(value) if len(value) else value  # fmax: a NaN (not measured) keeps the best
     index = np.searchsorted(x, grid, side="right") - 1  # x never decreases along a run
-    return np.where(index >= 0, cov[np.clip(index, 0, None)], np.nan)
+    return np.where(index >= 0, best[np.clip(index, 0, None)], np.nan)
+
+
+def has_metric(progress: dict[str, list[dict]], runs: list[dict], metric: str) -> bool:
+    """Whether any of ``runs`` measured ``metric`` (completeness: the 3D runs)."""
+    return any(r.get(metric) is not None and np.isfinite(r[metric])
+               for run in runs for r in progress.get(run["run_id"], []))
 
 
 def planner_rank(planner: str) -> int:
@@ -82,8 +92,10 @@ def _slug(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", Path(name).stem) or "scene"
 
 
-def plot_scene(scene: str, by_planner: dict[str, list[dict]], progress: dict[str, list[dict]], path: Path) -> None:
-    """Coverage against simulated time and against path length, mean and range over seeds."""
+def plot_scene(scene: str, by_planner: dict[str, list[dict]], progress: dict[str, list[dict]], path: Path,
+               metric: str = "coverage") -> None:
+    """``metric`` (coverage, or completeness) against simulated time and against path length,
+    mean and range over seeds."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -96,20 +108,22 @@ def plot_scene(scene: str, by_planner: dict[str, list[dict]], progress: dict[str
                   default=1.0)
         grid = np.linspace(0.0, max(top, 1e-9), GRID_POINTS)
         for planner, runs in by_planner.items():
-            curves = np.array([reached_by(progress[r["run_id"]], axis, grid) for r in runs if progress.get(r["run_id"])])
+            curves = np.array([reached_by(progress[r["run_id"]], axis, grid, metric)
+                               for r in runs if progress.get(r["run_id"])])
             if not len(curves):
                 continue
-            line, = ax.plot(grid, 100 * np.nanmean(curves, axis=0), color=f"C{planner_rank(planner)}",
-                            label=f"{planner} ({len(curves)} runs)")
-            ax.fill_between(grid, 100 * np.nanmin(curves, axis=0), 100 * np.nanmax(curves, axis=0),
-                            color=line.get_color(), alpha=0.2, linewidth=0)
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # a grid point before every run's first value
+                mean, low, high = (100 * f(curves, axis=0) for f in (np.nanmean, np.nanmin, np.nanmax))
+            line, = ax.plot(grid, mean, color=f"C{planner_rank(planner)}", label=f"{planner} ({len(curves)} runs)")
+            ax.fill_between(grid, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
         ax.axhline(100 * COVERAGE_TARGET, color="0.6", linestyle=":", linewidth=1)
         ax.set_xlabel(label)
-        ax.set_ylabel("coverage [%]")
+        ax.set_ylabel(f"{metric} [%]")
         ax.set_ylim(0, 100)
         ax.grid(alpha=0.3)
     axes[0].legend(loc="lower right")
-    fig.suptitle(f"{scene}: coverage, mean over seeds (band: min to max)")
+    fig.suptitle(f"{scene}: {metric}, mean over seeds (band: min to max)")
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -159,9 +173,12 @@ def write_comparison(folder: Path, figdir: Path) -> dict[str, Path]:
     files: dict[str, Path] = {}
     # Figures: one per scene.
     for scene, by_planner in done.items():
-        path = figdir / f"coverage_{_slug(scene)}.png"
-        plot_scene(scene, by_planner, progress, path)
-        files[f"coverage_{scene}"] = path
+        for metric in ("coverage", "completeness"):
+            if metric == "completeness" and not has_metric(progress, sum(by_planner.values(), []), metric):
+                continue  # a 2D scene
+            path = figdir / f"{metric}_{_slug(scene)}.png"
+            plot_scene(scene, by_planner, progress, path, metric)
+            files[f"{metric}_{scene}"] = path
     # Table: one line per scene and planner; failed runs below.
     lines = [f"# Planner comparison: {Path(folder).name}", "",
              "Mean ± sample standard deviation over seeds of the finished runs; time to "
