@@ -34,6 +34,7 @@ def test_every_configured_kind_is_registered():
 @pytest.mark.parametrize("table, message", [
     ({"planner": {"kind": "rrt"}}, "planner.kind must be one of mi_tree, mi_greedy, frontier, nbv, got 'rrt'"),
     ({"frontier_planner": {"max_tries": 0}}, "frontier_planner.max_tries must be >= 1"),
+    ({"frontier_planner": {"min_cluster": 0}}, "frontier_planner.min_cluster must be >= 1, got 0"),
     ({"frontier_planner": {"reach": -1.0}}, "frontier_planner.reach must be > 0"),
     ({"frontier_planner": {"escape_nodes": -1}}, "frontier_planner.escape_nodes must be >= 0"),
     ({"frontier_planner": {"min_reveal": -0.5}}, "frontier_planner.min_reveal must be >= 0"),

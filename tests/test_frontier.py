@@ -380,7 +380,7 @@ def test_a_small_cluster_is_a_goal_only_where_its_look_around_reveals_enough():
     assert abs(revealed - best) <= 0.03 * best, (revealed, best)
 
 
-def test_the_goal_order_defaults_to_the_tour_in_2d_and_the_nearest_cluster_in_3d():
+def test_the_global_layers_mode_defaults_the_goal_order_viewpoints_and_least_cluster():
     """``frontier.order`` unset: the 2D slice takes the tour, 3D the nearest cluster (the
     measurements in MODE_DEFAULTS); a value given is kept in either mode."""
     from volexplore.config import config_from_dict
@@ -400,6 +400,15 @@ def test_the_goal_order_defaults_to_the_tour_in_2d_and_the_nearest_cluster_in_3d
     assert Config().for_mode(planar=True).frontier.range_viewpoints is False
     assert Config().for_mode(planar=False).frontier.range_viewpoints is True
     assert goals.range_viewpoints is False
+    # The least cluster that is a goal: 10 cells in 2D, 100 voxels in 3D; a value given is kept.
+    assert Config().frontier_planner.min_cluster is None
+    assert Config().for_mode(planar=True).frontier_planner.min_cluster == 10
+    assert Config().for_mode(planar=False).frontier_planner.min_cluster == 100
+    assert goals.min_cluster == 10
+    given = config_from_dict({"frontier_planner": {"min_cluster": 7}})
+    assert given.for_mode(planar=False).frontier_planner.min_cluster == 7
+    _, agent = _agent_3d()
+    assert agent.global_goals.min_cluster == 100
 
 
 def _agent_3d(**frontier):
@@ -570,7 +579,7 @@ def test_a_cluster_that_no_viewpoint_sees_is_given_up_on_at_once():
     assert seeing is not None and seeing.any() and not (seeing & ~footprint).any()
     origins = grid.centres(np.argwhere(seeing))
     origins[:, 2] = 0.5
-    assert (pred.visible_targets(origins, voxels) >= config.frontier_planner.min_cluster).all()
+    assert (pred.visible_targets(origins, voxels) >= goals.min_cluster).all()
 
 
 def test_a_cluster_seen_only_from_where_the_robot_cannot_reach_keeps_its_reachable_cells():
@@ -592,7 +601,7 @@ def test_a_cluster_seen_only_from_where_the_robot_cannot_reach_keeps_its_reachab
     reachable = footprint & np.isfinite(from_robot)
     island = footprint & ~np.isfinite(from_robot)
     assert reachable.any() and island.any()
-    need = config.frontier_planner.min_cluster
+    need = goals.min_cluster
     assert (goals._sees(np.argwhere(island), voxels, here) >= need).any()  # seen from the island ...
     assert (goals._sees(np.argwhere(reachable), voxels, here) < need).all()  # ... and from no reachable cell
     goal = goals._seeing(footprint, voxels, here)
@@ -633,7 +642,7 @@ def test_a_cluster_with_no_reachable_cell_in_its_footprint_is_visited_from_withi
     assert goal is not None and goal[tuple(here.cell)] and np.isfinite(here.from_robot[goal]).all()
     origins = goals.grid.centres(np.argwhere(goal))
     origins[:, 2] = 0.5
-    need = config.frontier_planner.min_cluster
+    need = goals.min_cluster
     assert (pred.visible_targets(origins, voxels) >= need).all()
     gap = np.linalg.norm(origins[:, None, :2] - voxels[None, :, :2], axis=2).min(axis=1)
     assert (gap > config.frontier_planner.reach).all() and (gap <= pred.sensor.max_range).all()

@@ -78,6 +78,15 @@ MODE_DEFAULTS = {
     # without it (within the seeds' spread), but no run ended by itself (4 of 10 without it), so
     # 2D keeps it off (README, "Global exploration").
     "frontier.range_viewpoints": {"2d": False, "3d": True},
+    # Frontier voxels a cluster needs to be a goal.  In 3D a cluster of 10 voxels (5 cm) is a
+    # few scraps of unseen surface, and the nearest of them kept the whole building's robot
+    # wandering among the ones near the ceiling (35 % coverage after 1200 steps against 45 %
+    # with 100); with 100 the office seeds 0-2 end by themselves at 395, 418 and 368 steps
+    # against 616, 567 and 610, at 99.3, 99.2, 99.3 % completeness against 99.97, 99.92,
+    # 99.9 %, and ten generated rooms all end by themselves (2 of 10 with 10) at 99.50 %
+    # against 99.53 %.  2D keeps 10: its clusters are cells along a line, not over a surface
+    # (100 not measured there; README, "Global exploration").
+    "frontier_planner.min_cluster": {"2d": 10, "3d": 100},
 }
 
 
@@ -333,7 +342,7 @@ class FrontierPlannerConfig:
     global layer of the information planners (``[frontier]``)."""
 
     cell: float | None = None  #: wavefront cell size, m; default: 0.1 (2D), 0.2 (3D)
-    min_cluster: int = 10  #: frontier voxels a cluster needs to be a goal
+    min_cluster: int | None = None  #: frontier voxels a cluster needs to be a goal; default: 10 (2D), 100 (3D)
     #: a smaller cluster is a goal, once no larger one is reachable, where the look-around on
     #: arrival would reveal this much unseen space (m^2 in 2D, m^3 in 3D; the volumetric gain
     #: of its best heading, ray cast through the map); 0: never (the default: at 1 m^2 it took
@@ -360,7 +369,9 @@ class FrontierPlannerConfig:
         for name in ("cell", "reach"):
             if getattr(self, name) is not None and not getattr(self, name) > 0:
                 raise ConfigError(f"frontier_planner.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("min_cluster", "horizon", "max_tries", "progress_steps", "cycle_replans"):
+        if self.min_cluster is not None and self.min_cluster < 1:
+            raise ConfigError(f"frontier_planner.min_cluster must be >= 1, got {self.min_cluster!r}")
+        for name in ("horizon", "max_tries", "progress_steps", "cycle_replans"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"frontier_planner.{name} must be >= 1, got {getattr(self, name)!r}")
 

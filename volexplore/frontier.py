@@ -414,6 +414,8 @@ class FrontierPlanner:
         #: the last tier: clusters whose footprint holds no reachable cell, from the reachable
         #: cells within the sensor's range that see them (:meth:`_seeing_in_range`)
         self.range_viewpoints = range_viewpoints
+        #: frontier voxels a cluster needs to be a goal
+        self.min_cluster = int(mode_default(config.min_cluster, "frontier_planner.min_cluster", tree.planar))
         self.tree = tree
         self.primitives = tree.primitives
         self.predictor = tree.predictor
@@ -784,7 +786,7 @@ class FrontierPlanner:
             live = mine[self.tries[tuple(cells[mine].T)] < self.config.max_tries]
             if far:
                 live = live[self.far_tries[tuple(cells[live].T)] < self.config.max_tries]
-            if (0 < len(live) < self.config.min_cluster) if small else len(live) >= self.config.min_cluster:
+            if (0 < len(live) < self.min_cluster) if small else len(live) >= self.min_cluster:
                 out.append((cells[live], frontiers[live]))
         return out
 
@@ -858,7 +860,7 @@ class FrontierPlanner:
         of them (evenly spread, the count scaled up); (0, 3) where none does."""
         pick = np.unique(np.linspace(0, len(voxels) - 1, min(len(voxels), _SEE_VOXELS)).round().astype(np.int64))
         targets, scale = voxels[pick], len(voxels) / len(pick)
-        need = min(self.config.min_cluster, len(voxels))
+        need = min(self.min_cluster, len(voxels))
         for chunk in _spread(len(cells)):
             ok = self._sees(cells[chunk], targets, here) * scale >= need
             if ok.any():
