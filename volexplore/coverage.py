@@ -595,7 +595,7 @@ class ObservableSet:
         res, vs = tsdf.block_resolution, tsdf.voxel_size
         if self._blocks is None or self._blocks[0] != (vs, res):
             points = self.voxels * vs if self.is_2d else self.surface_points
-            home = np.floor_divide(np.round(points / vs).astype(np.int64), res)
+            home = tsdf.block_keys(points)
             lo = home.min(axis=0) if len(home) else np.zeros(3, dtype=np.int64)
             span = (home.max(axis=0) - lo + 1) if len(home) else np.ones(3, dtype=np.int64)
             code = np.ravel_multi_index((home - lo).T, span)

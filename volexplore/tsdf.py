@@ -35,7 +35,8 @@ import open3d as o3d
 from .kernels import integration as K
 from .kernels import voxels
 from .kernels.voxels import FACE_STEPS, MapView
-from .kernels.queries import exact_sum, exact_sum_scaled, frontier_keys, scaled_to_float, seen_and_precisions, select_voxels
+from .kernels.queries import (exact_sum, exact_sum_scaled, frontier_keys, scaled_to_float, seen_and_precisions,
+                              select_voxels)
 from .config import Config
 from .errors import ConfigError, InputError, MapFileError, check_number
 from .se3 import check_pose
@@ -262,6 +263,12 @@ class GaussianTSDF:
         K.clear_blocks(buf[~found], self.block_resolution ** 3, mean, precision, state)
         return buf
 
+    def block_keys(self, points: np.ndarray) -> np.ndarray:
+        """Keys (N, 3) int64 of the blocks that hold the voxels of ``points`` (N, 3), world frame
+        (the voxel of a point is the one whose centre is nearest)."""
+        idx = np.round(np.asarray(points, dtype=np.float64).reshape(-1, 3) / self.voxel_size).astype(np.int64)
+        return np.floor_divide(idx, self.block_resolution)
+
     def _take_out_of_statistics(self, keys: np.ndarray, buf: np.ndarray) -> None:
         """Before the blocks ``keys`` (in buffer ``buf``) change: the kept statistics lose what
         those of them that are in the totals hold (the others changed since, and wait)."""
@@ -270,19 +277,24 @@ class GaussianTSDF:
         k = keys.astype(np.int64) - self._stamp_origin
         kept = self._stamps[k[:, 0], k[:, 1], k[:, 2]] <= self._stats_version
         if kept.any():
-            seen, n_tsdf, exact = self._block_totals(np.unique(buf[kept]))
-            total_seen, total_tsdf, total_exact = self._stats_totals
-            self._stats_totals = (total_seen - seen, total_tsdf - n_tsdf,
-                                  None if exact is None or total_exact is None else total_exact - exact)
+            self._count_in_statistics(np.unique(buf[kept]), -1)
 
-    def _block_totals(self, buf: np.ndarray) -> tuple[int, int, int | None]:
-        """(seen cells, TSDF cells, the exact sum of the TSDF cells' entropies, eq. 20) over the
-        blocks in buffer ``buf``."""
+    def _count_in_statistics(self, buf: np.ndarray, sign: int) -> None:
+        """Add (``sign`` 1) or take out (-1) the blocks in buffer ``buf`` to or from the kept
+        totals: seen cells, TSDF cells and the exact sum of the TSDF cells' entropies (eq. 20)."""
+        seen, terms = self._entropy_terms(buf)
+        exact = exact_sum_scaled(terms)
+        total_seen, total_tsdf, total_exact = self._stats_totals
+        self._stats_totals = (total_seen + sign * seen, total_tsdf + sign * len(terms),
+                              None if exact is None or total_exact is None else total_exact + sign * exact)
+
+    def _entropy_terms(self, buf: np.ndarray) -> tuple[int, np.ndarray]:
+        """Over the blocks in buffer ``buf``: the seen cells, and each TSDF cell's differential
+        entropy 1/2 log(2 pi e sigma_i^2) (eq. 20) in buffer order."""
         _, prec_buf, state_buf = self._buffers()
         seen, prec = seen_and_precisions(np.ascontiguousarray(buf, dtype=np.int64), self.block_resolution ** 3,
                                          state_buf, prec_buf)
-        terms = 0.5 * np.log(2.0 * math.pi * math.e / prec.astype(np.float64))
-        return int(seen), int(prec.size), exact_sum_scaled(terms)
+        return int(seen), 0.5 * np.log(2.0 * math.pi * math.e / prec.astype(np.float64))
 
     def _stamp(self, keys: np.ndarray) -> None:
         """A new version of the map, in which the blocks ``keys`` (M, 3) change."""
@@ -609,25 +621,16 @@ class GaussianTSDF:
         changed = self.changed_blocks(self._stats_version)
         if len(changed):
             buf, found = self._grid.hashmap().find(o3c.Tensor.from_numpy(np.ascontiguousarray(changed, np.int32)))
-            seen, n_tsdf, exact = self._block_totals(buf.numpy().astype(np.int64)[found.numpy().astype(bool)])
-            total_seen, total_tsdf, total_exact = self._stats_totals
-            self._stats_totals = (total_seen + seen, total_tsdf + n_tsdf,
-                                  None if exact is None or total_exact is None else total_exact + exact)
+            self._count_in_statistics(buf.numpy().astype(np.int64)[found.numpy().astype(bool)], 1)
         self._stats_version = self._version
         seen, n_tsdf, exact = self._stats_totals
         # Differential entropy sum_i 1/2 log(2 pi e sigma_i^2) over the TSDF cells (eq. 20),
         # exactly rounded (math.fsum's, bit for bit), so the total does not depend on the order
         # of the blocks (Open3D's hash map hands them out in an order that may differ between runs).
-        entropy = scaled_to_float(exact) if exact is not None else self._entropy_in_one_pass()
+        # (Where a term is not finite, fsum's answer from every allocated voxel.)
+        entropy = scaled_to_float(exact) if exact is not None else exact_sum(self._entropy_terms(self._active()[1])[1])
         return MapStatistics(tsdf_cells=n_tsdf, seen_cells=seen,
                              entropy=entropy, average_entropy=entropy / n_tsdf if n_tsdf else math.nan)
-
-    def _entropy_in_one_pass(self) -> float:
-        """The entropy (eq. 20) from every allocated voxel (where a term is not finite)."""
-        _, buf = self._active()
-        _, prec_buf, state_buf = self._buffers()
-        _, prec = seen_and_precisions(buf, self.block_resolution ** 3, state_buf, prec_buf)
-        return exact_sum(0.5 * np.log(2.0 * math.pi * math.e / prec.astype(np.float64)))
 
     @property
     def num_tsdf_cells(self) -> int:
