@@ -11,6 +11,7 @@ import pytest
 
 import volexplore as vx
 from volexplore.kernels import integration as K
+from volexplore.kernels.voxels import FACE_STEPS
 from volexplore.mapping import map_views, scripted_views
 from volexplore.robot import T_BODY_CAMERA
 from volexplore.scene import furnished_room
@@ -97,8 +98,67 @@ def test_normal_corrected_mean_is_the_distance_to_an_oblique_plane():
 
 def no_extension(monkeypatch):
     """The mutation: mesh extraction without the linear extension into unknown voxels."""
-    monkeypatch.setattr(vx.GaussianTSDF, "_unknown_behind",
-                        lambda self, centres, mean: (np.zeros(0, np.int64), np.zeros(0)))
+    closure = vx.GaussianTSDF._mesh_closure
+    monkeypatch.setattr(vx.GaussianTSDF, "_mesh_closure",
+                        lambda self, idx, mean: closure(self, idx, mean)[:2] + (np.zeros(0, np.int64), np.zeros(0)))
+
+
+def closure_by_array_ops(tsdf):
+    """The mesh closure (:meth:`GaussianTSDF._mesh_closure`) as whole-array operations, looking
+    the neighbours up in Open3D's hash map: the independent reference of the kernel."""
+    centres, mean, _, _ = tsdf.voxels(vx.VoxelState.TSDF)
+    vs, steps = tsdf.voxel_size, FACE_STEPS
+    mean_buf, _, state_buf = tsdf._buffers()
+
+    def neighbours(keys, sign):
+        flat, found = tsdf._flat_indices((keys[:, None, :] + sign * steps[None]).reshape(-1, 3))
+        flat = np.where(found, flat, 0)
+        return flat, found, np.where(found, state_buf[flat], vx.VoxelState.UNKNOWN)
+
+    near = (mean <= 0.0) & (mean > -vs)
+    keys = np.round(centres[near] / vs).astype(np.int64)
+    mu = np.repeat(mean[near], len(steps))
+    front, _, front_state = neighbours(keys, 1)
+    back, _, back_state = neighbours(keys, -1)
+    facing = ((back_state == vx.VoxelState.UNKNOWN) | ((back_state == vx.VoxelState.TSDF) & (mean_buf[back] < mu))
+              | ((back_state == vx.VoxelState.SEEN_FREE) & (mu > -0.75 * vs)))
+    is_free = (front_state == vx.VoxelState.SEEN_FREE) & facing
+    free, free_value = front[is_free], vs + mu[is_free]
+    ahead = np.abs(mean) < 0.5 * tsdf.trunc_pos
+    keys = np.round(centres[ahead] / vs).astype(np.int64)
+    mu = np.repeat(mean[ahead], len(steps))
+    under, under_found, under_state = neighbours(keys, -1)
+    over, _, over_state = neighbours(keys, 1)
+    if tsdf.normal_corrected:
+        rise = np.where(over_state == vx.VoxelState.TSDF, mean_buf[over] - mu, vs)
+        near_crossing = np.abs(mu) < 0.5 * vs
+    else:
+        rise = np.where(over_state == vx.VoxelState.TSDF, mean_buf[over] - mu, np.maximum(vs, tsdf.trunc_pos - mu))
+        near_crossing = np.abs(mu) < 0.5 * rise
+    extended = mu - rise
+    is_unknown = (under_found & (under_state == vx.VoxelState.UNKNOWN) & (extended < 0.0) & near_crossing
+                  & ((over_state == vx.VoxelState.TSDF) | (over_state == vx.VoxelState.SEEN_FREE)))
+    return (*mean_by_index(free, free_value), *mean_by_index(under[is_unknown], extended[is_unknown]))
+
+
+def mean_by_index(index, values):
+    unique, inverse = np.unique(index, return_inverse=True)
+    return unique, np.bincount(inverse, values, len(unique)) / np.bincount(inverse, minlength=len(unique))
+
+
+@pytest.mark.parametrize("normal_corrected", [True, False])
+def test_the_mesh_closure_kernel_is_its_array_formulation(normal_corrected):
+    """The voxels that take part in mesh extraction beside the TSDF voxels, and their values:
+    the kernel (dense block table, one pass) against whole-array operations on Open3D's hash
+    map, exactly, on a furnished room seen from 16 views, both maps."""
+    tsdf = furnished_mapping(4, normal_corrected=normal_corrected).tsdf
+    centres, mean, _, _ = tsdf.voxels(vx.VoxelState.TSDF)
+    got = tsdf._mesh_closure(np.round(centres / tsdf.voxel_size).astype(np.int64), mean)
+    want = closure_by_array_ops(tsdf)
+    assert len(got[0]) > 100 and len(got[2]) > 100
+    for g, w in zip(got, want):
+        assert g.dtype == w.dtype or g.dtype.kind == w.dtype.kind
+        np.testing.assert_array_equal(g, w)
 
 
 def furnished_mapping(seed, monkeypatch=None, ones=False, views=16, normal_corrected=True):

@@ -28,6 +28,44 @@ def test_the_two_halves_compile_every_top_level_kernel():
     assert "not compiled" not in out.stdout, out.stdout
 
 
+RUN_PROBE = PROBE.replace('    if not getattr', '    if False and getattr') + """
+from volexplore.config import config_from_dict
+from volexplore.explorer import Explorer
+from volexplore.runner import scene_config
+from volexplore.world import World
+import volexplore as vx
+from volexplore.kernels import TOP_LEVEL
+
+def signatures():
+    return {name: list(getattr(importlib.import_module(name.split(":")[0]), name.split(":")[1]).signatures)
+            for name in TOP_LEVEL}
+
+before = signatures()
+for name in ("office", "intel"):
+    # The tree finds nothing worth INFOMIN at once, so the global layer plans from the first step.
+    config = config_from_dict({"explore": {"look_around": False, "max_steps": 4, "map_log_every": 2},
+                               "planner": {"info_min": 1e9}}, scene_config(name, None))
+    explorer = Explorer(World(vx.Scene.load(name), config.seed), config)
+    result = explorer.run()
+    assert any(step.frontier_step for step in result.steps), name
+    if not explorer.planar:
+        explorer.agent.tsdf.extract_mesh()
+for name, sigs in signatures().items():
+    extra = [str(s) for s in sigs if s not in before[name]]
+    if extra:
+        print("compiled by the run:", name, extra)
+"""
+
+
+def test_a_run_calls_the_kernels_with_the_signatures_the_warmup_compiled():
+    """A 3D and a 2D run whose global layer plans from the first step, with map logs, after
+    the two halves: no kernel is called with a signature the warm-up did not compile (it would
+    compile in the user's first command: a strided pose column once cost the office run 14 s)."""
+    out = subprocess.run([sys.executable, "-c", RUN_PROBE], capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "compiled by the run" not in out.stdout, out.stdout
+
+
 def test_an_unknown_argument_is_a_one_line_usage_error():
     out = subprocess.run([sys.executable, str(TOOL), "--half", "everything"], capture_output=True, text=True)
     assert out.returncode != 0 and "usage:" in out.stderr and out.stderr.count("\n") == 1

@@ -55,6 +55,8 @@ def compile_half(half: str) -> None:
             agent.predictor.known_free(T[:3, 3][None], agent.config.robot.radius, body=T[:3, 3])
             agent.tsdf.frontiers(agent.predictor.lo, agent.predictor.hi)
             agent.tsdf.voxels(VoxelState.TSDF)  # the map's voxels (mesh extraction, the recording)
+            if not explorer.planar:
+                agent.tsdf.extract_mesh()  # its closure beside the TSDF voxels
             agent.predictor.visible_unknown((T @ agent.T_body_sensor)[None])
             agent.predictor.visible_targets(T[:3, 3][None], T[:3, 3][None] + 1.0)  # the global layer's viewpoints
             wavefront(np.ones((2, 2, 1), dtype=bool), np.eye(2, dtype=bool)[:, :, None])

@@ -236,7 +236,9 @@ class MeasurementPredictor:
             self.refresh()
         v = self._view
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-        body = np.full(3, np.inf) if body is None else np.asarray(body, dtype=np.float64).reshape(3)
+        # C-contiguous, as every kernel's arguments: a column of a pose is a strided view, and
+        # numba would compile (and cache) a second specialisation for it.
+        body = np.full(3, np.inf) if body is None else np.ascontiguousarray(body, dtype=np.float64).reshape(3)
         size = len(v.state) if self.strict_clearance else 0  # 2D's plain rule asks nothing
         if self._beside is None or len(self._beside) != size:  # a new snapshot: nothing asked yet
             self._beside = np.zeros(size, dtype=np.uint8)

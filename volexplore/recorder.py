@@ -201,8 +201,10 @@ def _vertex_normals(v: np.ndarray, t: np.ndarray) -> np.ndarray:
     if len(t):
         a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
         fn = np.cross(b - a, c - a)
-        for k in range(3):
-            np.add.at(n, t[:, k], fn)
+        # Each vertex sums the face normals of its corners, corner 0 of every face first
+        # (bincount adds in input order).
+        corners, weights = t.T.reshape(-1), np.tile(fn, (3, 1))
+        n = np.stack([np.bincount(corners, weights[:, d], minlength=len(v)) for d in range(3)], axis=1)
     norm = np.linalg.norm(n, axis=1, keepdims=True)
     n = np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
     n[norm[:, 0] == 0] = (0.0, 0.0, 1.0)

@@ -35,8 +35,8 @@ import open3d as o3d
 from .kernels import integration as K
 from .kernels import voxels
 from .kernels.voxels import FACE_STEPS, MapView
-from .kernels.queries import (exact_sum, exact_sum_scaled, frontier_keys, scaled_to_float, seen_and_precisions,
-                              select_voxels)
+from .kernels.queries import (exact_sum, exact_sum_scaled, frontier_keys, mesh_closure, scaled_to_float,
+                              seen_and_precisions, select_voxels)
 from .config import Config
 from .errors import ConfigError, InputError, MapFileError, check_number
 from .se3 import check_pose
@@ -664,34 +664,16 @@ class GaussianTSDF:
         centres, mean, _, _ = self.voxels(VoxelState.TSDF)
         if not np.any(mean <= 0.0):
             return o3d.geometry.TriangleMesh()  # nothing behind a surface: no zero crossing anywhere
-        # Marching cubes reads the mean where the weight (precision) is positive.  A voxel
-        # seen free lies beyond the positive truncation of every surface seen through it;
-        # next to a voxel v less than a voxel behind a surface (mean mu_v) it takes part, so
-        # that the surface between the two is closed too (the face of a door jamb or of a
-        # thin pole, whose front voxels the rays past its edge saw free).  Its value puts the
-        # crossing |mu_v| from v: voxel - |mu_v| (averaged over its neighbours v).  The map
-        # keeps no value there: the buffers are restored before returning.
-        vs = self.voxel_size
-        near = (mean <= 0.0) & (mean > -vs)
-        behind = np.round(centres[near] / vs).astype(np.int64)
-        steps = FACE_STEPS
-        mu = np.repeat(mean[near], len(steps))
-        front, found = self._flat_indices((behind[:, None, :] + steps[None]).reshape(-1, 3))
-        back, back_found = self._flat_indices((behind[:, None, :] - steps[None]).reshape(-1, 3))
-        mean_buf, prec_buf, state_buf = self._buffers()
-        # Only on the side the surface faces: the voxel opposite is deeper behind it (a smaller
-        # mean) or unseen.  Seen free on both sides, the voxel is inside a thin object only if
-        # it is less than half a voxel behind its surface; deeper, it is the shadow that the
-        # negative band casts behind a thin object into free space.
-        back_state = np.where(back_found, state_buf[back], VoxelState.UNKNOWN)
-        facing = ((back_state == VoxelState.UNKNOWN) | ((back_state == VoxelState.TSDF) & (mean_buf[back] < mu))
-                  | ((back_state == VoxelState.SEEN_FREE) & (mu > -0.75 * vs)))
-        is_free = found & (state_buf[front] == VoxelState.SEEN_FREE) & facing
-        free, value = _average_by_index(front[is_free], vs + mu[is_free])
-        unseen, unseen_value = self._unknown_behind(centres, mean)
-        mean_buf[free] = np.maximum(value, 0.1 * vs)
+        # Marching cubes reads the mean where the weight (precision) is positive; the voxels
+        # that take part beside the TSDF voxels get their value and a tiny weight for the
+        # extraction (:meth:`_mesh_closure`).  The map keeps no value there: the buffers are
+        # restored before returning.
+        free, value, unseen, unseen_value = self._mesh_closure(np.round(centres / self.voxel_size).astype(np.int64),
+                                                               mean)
+        mean_buf, prec_buf, _ = self._buffers()
+        mean_buf[free] = np.maximum(value, 0.1 * self.voxel_size)
         prec_buf[free] = np.finfo(np.float32).tiny
-        mean_buf[unseen] = np.minimum(unseen_value, -0.1 * vs)
+        mean_buf[unseen] = np.minimum(unseen_value, -0.1 * self.voxel_size)
         prec_buf[unseen] = np.finfo(np.float32).tiny
         try:
             return self._grid.extract_triangle_mesh(weight_threshold=np.finfo(np.float32).tiny / 2).to_legacy()
@@ -706,43 +688,37 @@ class GaussianTSDF:
             mean_buf[unseen] = 0.0
             prec_buf[unseen] = 0.0
 
-    def _unknown_behind(self, centres: np.ndarray, mean: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The unknown voxels that mesh extraction lets take part behind near-surface TSDF
-        voxels (``centres``, ``mean``), and their values: flat buffer indices and values."""
-        vs = self.voxel_size
-        steps = FACE_STEPS
-        mean_buf, _, state_buf = self._buffers()
-        # Behind a voxel v within half a voxel of a surface, where the voxel behind v
-        # was never updated (a floor seen at grazing incidence: eq. (7)'s negative band,
-        # trunc_neg along the ray, is only c trunc_neg thick across the surface).  That unknown
-        # voxel takes the field extended linearly across v from the voxel f in front of v
-        # (mu_v minus the rise from v to f: 2 mu_v - mu_f where f is a TSDF voxel, exact for a
-        # plane), where that is negative.  v on either side of the crossing does it, so every
-        # cube around the crossing is complete.  Measured in tools/bench_surfaces.py and on
-        # exploration maps (README, "Surfaces").
-        ahead = np.abs(mean) < 0.5 * self.trunc_pos  # a coarse cut before the look-ups
-        front_keys = np.round(centres[ahead] / vs).astype(np.int64)
-        mu_v = np.repeat(mean[ahead], len(steps))
-        under, under_found = self._flat_indices((front_keys[:, None, :] - steps[None]).reshape(-1, 3))
-        over, over_found = self._flat_indices((front_keys[:, None, :] + steps[None]).reshape(-1, 3))
-        under, over = np.where(under_found, under, 0), np.where(over_found, over, 0)
-        over_state = np.where(over_found, state_buf[over], VoxelState.UNKNOWN)
-        # The rise of the field over the voxel from v to f, and whether the crossing lies
-        # within half a voxel of v.  A normal-corrected map's values are distances across the
-        # surface: |mu_v| itself is compared, and where f is seen free the rise is a voxel.
-        # Eq. (7)'s values run along the ray (1 / c times the distance): the rise rescales them,
-        # and where f is seen free the field rose past trunc_pos.
-        if self.normal_corrected:
-            rise = np.where(over_state == VoxelState.TSDF, mean_buf[over] - mu_v, vs)
-            near_crossing = np.abs(mu_v) < 0.5 * vs
-        else:
-            rise = np.where(over_state == VoxelState.TSDF, mean_buf[over] - mu_v,
-                            np.maximum(vs, self.trunc_pos - mu_v))
-            near_crossing = np.abs(mu_v) < 0.5 * rise
-        extended = mu_v - rise
-        is_unknown = (under_found & (state_buf[under] == VoxelState.UNKNOWN) & (extended < 0.0) & near_crossing
-                      & ((over_state == VoxelState.TSDF) | (over_state == VoxelState.SEEN_FREE)))
-        return _average_by_index(under[is_unknown], extended[is_unknown])
+    def _mesh_closure(self, idx: np.ndarray, mean: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The voxels that mesh extraction lets take part beside the TSDF voxels ``idx``
+        (N, 3 voxel indices, means ``mean``), and their values, each the mean of what the
+        TSDF voxels next to it propose (:func:`volexplore.kernels.queries.mesh_closure`):
+        ``(free, free_value, unseen, unseen_value)``, flat buffer indices and values.
+
+        Free: a voxel seen free lies beyond the positive truncation of every surface seen
+        through it; next to a voxel v less than a voxel behind a surface (mean mu_v) it takes
+        part, so that the surface between the two is closed too (the face of a door jamb or
+        of a thin pole, whose front voxels the rays past its edge saw free).  Its value puts
+        the crossing |mu_v| from v: voxel - |mu_v|.  Only on the side the surface faces: the
+        voxel opposite is deeper behind it (a smaller mean) or unseen.  Seen free on both
+        sides, v is inside a thin object only if it is less than 0.75 voxel behind its
+        surface; deeper, it is the shadow that the negative band casts behind a thin object
+        into free space.
+
+        Unseen: behind a voxel v within half a voxel of a surface, where the voxel behind v
+        was never updated (a floor seen at grazing incidence: eq. (7)'s negative band,
+        trunc_neg along the ray, is only c trunc_neg thick across the surface).  That unknown
+        voxel takes the field extended linearly across v from the voxel f in front of v
+        (mu_v minus the rise from v to f: 2 mu_v - mu_f where f is a TSDF voxel, exact for a
+        plane), where that is negative.  v on either side of the crossing does it, so every
+        cube around the crossing is complete.  A normal-corrected map's values are distances
+        across the surface, so where f is seen free the rise is a voxel; eq. (7)'s run along
+        the ray (1 / c times the distance), and where f is seen free the field rose past
+        trunc_pos.  Measured in tools/bench_surfaces.py and on exploration maps (README,
+        "Surfaces")."""
+        front, front_value, behind, behind_value = mesh_closure(
+            self.view(), np.ascontiguousarray(idx, dtype=np.int64), np.ascontiguousarray(mean, dtype=np.float32),
+            FACE_STEPS, float(self.trunc_pos), bool(self.normal_corrected))
+        return (*_average_by_index(front, front_value), *_average_by_index(behind, behind_value))
 
     def _extract_slice_mesh(self) -> o3d.geometry.TriangleMesh:
         import contourpy

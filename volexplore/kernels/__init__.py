@@ -18,7 +18,7 @@ TOP_LEVEL = ("volexplore.kernels.integration:incidence_factors", "volexplore.ker
              "volexplore.kernels.queries:visible_unknown", "volexplore.kernels.queries:visible_targets",
              "volexplore.kernels.queries:near_tsdf",
              "volexplore.kernels.queries:seen_and_precisions", "volexplore.kernels.queries:exact_sum_bins",
-             "volexplore.kernels.queries:select_voxels",
+             "volexplore.kernels.queries:select_voxels", "volexplore.kernels.queries:mesh_closure",
              "volexplore.kernels.prediction:predict_depths", "volexplore.kernels.prediction:band_measurements",
              "volexplore.kernels.prediction:pack", "volexplore.kernels.prediction:sort_by_key",
              "volexplore.kernels.prediction:tree_values", "volexplore.frontier:wavefront",

@@ -464,6 +464,68 @@ def select_voxels(keys, slots, res, state, which):
     return idx, flat
 
 
+@njit(cache=True, error_model="numpy")
+def mesh_closure(view, idx, mean, steps, trunc_pos, normal_corrected):
+    """The voxels that mesh extraction lets take part beside the TSDF voxels ``idx`` (N, 3
+    voxel indices, means ``mean`` (N,) float32), and the value each proposes
+    (:meth:`GaussianTSDF._extract_volume_mesh` says why): ``(front, front_value, behind,
+    behind_value)``, flat buffer indices and float32 values, one entry per voxel and face step
+    (``steps``, (6, 3)) that proposes, voxel by voxel in the given order and step by step.
+
+    ``front``: the seen-free face neighbour ``f = v + s`` of a voxel ``v`` less than a voxel
+    behind its surface (``-vs < mu_v <= 0``), where the voxel ``b = v - s`` opposite is
+    unknown, deeper (a smaller mean) or seen free with ``mu_v > -0.75 vs``; it proposes
+    ``vs + mu_v``.  ``behind``: the unknown neighbour ``u = v - s`` of a voxel ``v`` with
+    ``|mu_v| < trunc_pos / 2`` whose opposite ``o = v + s`` is known, where the field extended
+    linearly across ``v`` is negative there (``mu_v - rise``, the rise ``mu_o - mu_v`` to a TSDF
+    ``o``; to a seen-free ``o`` a voxel (normal-corrected) or ``max(vs, trunc_pos - mu_v)``
+    (eq. (7)'s values along the ray)) and the crossing lies within half the rise of ``v``
+    (half a voxel, normal-corrected).  Arithmetic in float32, as the map stores it."""
+    vs = view.voxel_size
+    state, mean_buf = view.state, view.mean
+    f_vs, f_near, f_free_min = np.float32(vs), np.float32(0.5 * trunc_pos), np.float32(-0.75 * vs)
+    f_half_vs, f_trunc, half = np.float32(0.5 * vs), np.float32(trunc_pos), np.float32(0.5)
+    n, k = idx.shape[0], steps.shape[0]
+    front = np.empty(n * k, dtype=np.int64)
+    front_value = np.empty(n * k, dtype=np.float32)
+    behind = np.empty(n * k, dtype=np.int64)
+    behind_value = np.empty(n * k, dtype=np.float32)
+    nf = 0
+    nb = 0
+    for i in range(n):
+        mu = mean[i]
+        x, y, z = idx[i, 0], idx[i, 1], idx[i, 2]
+        near = mu <= 0.0 and mu > -f_vs
+        ahead = abs(mu) < f_near
+        if not (near or ahead):
+            continue
+        for j in range(k):
+            sx, sy, sz = steps[j, 0], steps[j, 1], steps[j, 2]
+            ahead_flat = lookup(view, x + sx, y + sy, z + sz)
+            back_flat = lookup(view, x - sx, y - sy, z - sz)
+            ahead_state = state[ahead_flat] if ahead_flat >= 0 else UNKNOWN
+            back_state = state[back_flat] if back_flat >= 0 else UNKNOWN
+            if near and ahead_state == SEEN_FREE:
+                if (back_state == UNKNOWN or (back_state == TSDF and mean_buf[back_flat] < mu)
+                        or (back_state == SEEN_FREE and mu > f_free_min)):
+                    front[nf] = ahead_flat
+                    front_value[nf] = f_vs + mu
+                    nf += 1
+            if ahead and back_state == UNKNOWN and back_flat >= 0 and (ahead_state == TSDF or ahead_state == SEEN_FREE):
+                if normal_corrected:
+                    rise = mean_buf[ahead_flat] - mu if ahead_state == TSDF else f_vs
+                    near_crossing = abs(mu) < f_half_vs
+                else:
+                    rise = mean_buf[ahead_flat] - mu if ahead_state == TSDF else max(f_vs, f_trunc - mu)
+                    near_crossing = abs(mu) < half * rise
+                extended = mu - rise
+                if extended < 0.0 and near_crossing:
+                    behind[nb] = back_flat
+                    behind_value[nb] = extended
+                    nb += 1
+    return front[:nf], front_value[:nf], behind[:nb], behind_value[:nb]
+
+
 #: The exact sum's bins (:func:`exact_sum`): a float64 is ``m * 2^(k + _SUM_EXP_LO)`` with an
 #: integer ``|m| < 2^53`` and ``k`` in ``[0, 2098)`` (subnormals included), plus room for carries.
 _SUM_EXP_LO = -1126
