@@ -5,10 +5,10 @@ Hosts of the same 2-core class differ by 2-3x in speed; the README states its ab
 beside the yardstick of the host that measured them.  Prints one line per workload (median
 milliseconds of ``--repeats`` runs) and one line to paste:
 
-- ``cast``: Open3D's ``RaycastingScene.cast_rays`` of one 640 x 480 pinhole view of the bundled
-  office mesh (the simulator's per-step work);
-- ``o3d_tsdf``: Open3D's native ``VoxelBlockGrid.integrate`` of one 640 x 480 frame (5 cm voxels;
-  the integration benchmark's peer);
+- ``cast``: one 640 x 480 depth image of the bundled office mesh, noise-free (``Scene.render_depth``:
+  Open3D's ``RaycastingScene.cast_rays`` and the z-depth; the simulator's per-step work);
+- ``o3d_tsdf``: Open3D's native ``VoxelBlockGrid.integrate`` of one 640 x 480 frame into one map
+  (8 views of the office in turn, 5 cm voxels; the integration benchmark's peer);
 - ``numpy_sort``: ``np.sort`` of 2 million float64 (one core, memory-bound);
 - ``python``: a plain Python loop of one million additions (the interpreter).
 
@@ -60,9 +60,11 @@ def main() -> None:
     def cast() -> None:
         scene.render_depth(camera, poses[next(views) % len(poses)])
 
+    native = Open3DNativeTSDF(0.05, 0.3)
+
     def o3d_tsdf() -> None:
         k = next(views) % len(poses)
-        Open3DNativeTSDF(0.05, 0.3).integrate(frames[k], camera, poses[k])
+        native.integrate(frames[k], camera, poses[k])
 
     values = np.random.default_rng(0).random(2_000_000)
     figures = {"cast": median_ms(cast, args.repeats), "o3d_tsdf": median_ms(o3d_tsdf, args.repeats),
