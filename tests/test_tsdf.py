@@ -364,6 +364,18 @@ def test_unique_keys_is_numpys_unique():
         assert np.array_equal(unique_keys(x), np.unique(x)) and unique_keys(x).dtype == np.int64
 
 
+def test_unique_indices_is_numpys_unique_of_rows():
+    """Sorted by x, then y, then z, negative indices and the packing's range ends included."""
+    from volexplore.kernels.voxels import KEY_OFFSET, unique_indices
+
+    rng = np.random.default_rng(0)
+    ends = np.array([[-KEY_OFFSET, KEY_OFFSET - 1, 0], [KEY_OFFSET - 1, -KEY_OFFSET, -1], [0, 0, KEY_OFFSET - 1]])
+    for x in (np.zeros((0, 3), np.int64), np.array([[1, -2, 3]]), rng.integers(-4, 4, (500, 3)),
+              rng.integers(-3000, 3000, (5000, 3)), np.vstack([ends, ends[::-1]])):
+        got = unique_indices(x)
+        assert np.array_equal(got, np.unique(x, axis=0).reshape(-1, 3)) and got.dtype == np.int64
+
+
 def test_kept_frontiers_follow_a_change_in_the_next_block():
     """``frontiers`` keeps each block's frontier voxels and scans again the changed blocks and
     their face neighbours: voxel (7, 0, 0), the last of block 0 along x, seen free, borders

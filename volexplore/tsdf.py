@@ -374,8 +374,8 @@ class GaussianTSDF:
             centres[:, 2] = self.slice_height
         idx = (np.round(centres / self.voxel_size).astype(np.int64)[:, None, :] + offsets[None]).reshape(-1, 3)
         keep = np.linalg.norm(idx * self.voxel_size - np.repeat(centres, len(offsets), axis=0), axis=1) <= radius
-        idx = np.unique(idx[keep], axis=0)
-        keys = np.unique(np.floor_divide(idx, self.block_resolution), axis=0)
+        idx = voxels.unique_indices(idx[keep])
+        keys = voxels.unique_indices(np.floor_divide(idx, self.block_resolution))
         self._allocate(keys)
         flat, _ = self._flat_indices(idx)
         state = self._buffers()[2]
@@ -596,7 +596,7 @@ class GaussianTSDF:
             per_block = kept[3]
             changed = self.changed_blocks(kept[2])
             around = np.vstack([np.zeros((1, 3), dtype=np.int64), FACE_STEPS])  # a block and its face neighbours
-            blocks = np.unique((changed[:, None, :] + around[None]).reshape(-1, 3), axis=0)
+            blocks = voxels.unique_indices((changed[:, None, :] + around[None]).reshape(-1, 3))
         else:
             per_block = {}
             blocks = self._active()[0].astype(np.int64)

@@ -52,6 +52,12 @@ def unique_keys(keys: np.ndarray) -> np.ndarray:
     return keys[np.concatenate(([True], keys[1:] != keys[:-1]))] if len(keys) else keys
 
 
+def unique_indices(indices: np.ndarray) -> np.ndarray:
+    """The distinct rows of voxel (or block) indices (N, 3), sorted by x, then y, then z:
+    ``np.unique(indices, axis=0)``'s answer through the packed keys (:func:`unique_keys`)."""
+    return unpack_voxel_keys(unique_keys(pack_voxel_keys(indices)))
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def block_shift(res):
     """log2 of the (power-of-two) block resolution."""
