@@ -29,7 +29,7 @@ def test_the_two_halves_compile_every_top_level_kernel():
 
 
 RUN_PROBE = PROBE.replace('    if not getattr', '    if False and getattr') + """
-from volexplore.config import config_from_dict
+from volexplore.config import PLANNER_KINDS, config_from_dict
 from volexplore.explorer import Explorer
 from volexplore.runner import scene_config
 from volexplore.world import World
@@ -42,14 +42,15 @@ def signatures():
 
 before = signatures()
 for name in ("office", "intel"):
-    # The tree finds nothing worth INFOMIN at once, so the global layer plans from the first step.
-    config = config_from_dict({"explore": {"look_around": False, "max_steps": 4, "map_log_every": 2},
-                               "planner": {"info_min": 1e9}}, scene_config(name, None))
-    explorer = Explorer(World(vx.Scene.load(name), config.seed), config)
-    result = explorer.run()
-    assert any(step.frontier_step for step in result.steps), name
-    if not explorer.planar:
-        explorer.agent.tsdf.extract_mesh()
+    for kind in PLANNER_KINDS:
+        # The tree finds nothing worth INFOMIN at once, so the global layer plans from the first step.
+        config = config_from_dict({"explore": {"look_around": False, "max_steps": 4, "map_log_every": 2},
+                                   "planner": {"kind": kind, "info_min": 1e9}}, scene_config(name, None))
+        explorer = Explorer(World(vx.Scene.load(name), config.seed), config)
+        result = explorer.run()
+        assert kind != "mi_tree" or any(step.frontier_step for step in result.steps), name
+        if not explorer.planar:
+            explorer.agent.tsdf.extract_mesh()
 for name, sigs in signatures().items():
     extra = [str(s) for s in sigs if s not in before[name]]
     if extra:
@@ -58,8 +59,8 @@ for name, sigs in signatures().items():
 
 
 def test_a_run_calls_the_kernels_with_the_signatures_the_warmup_compiled():
-    """A 3D and a 2D run whose global layer plans from the first step, with map logs, after
-    the two halves: no kernel is called with a signature the warm-up did not compile (it would
+    """A 3D and a 2D run of each planner (the paper's with its global layer planning from the
+    first step), with map logs, after the two halves: no kernel is called with a signature the warm-up did not compile (it would
     compile in the user's first command: a strided pose column once cost the office run 14 s)."""
     out = subprocess.run([sys.executable, "-c", RUN_PROBE], capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stderr[-2000:]
