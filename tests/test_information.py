@@ -115,3 +115,25 @@ def test_accumulator_cells_are_one_per_voxel_across_many_blocks():
     assert len(pairs) == len(np.unique(keys))  # a bijection between keys and cells
     blocks = len(np.unique(np.floor_divide(vox, 8), axis=0))
     assert blocks > 600 and cell.max() < blocks * 8 ** 3
+
+
+@pytest.mark.parametrize("spread", [3, 40, 400])
+def test_accumulator_cells_number_the_blocks_as_they_first_appear(spread):
+    """A block's id is its rank among the blocks in order of first appearance, and a voxel's
+    cell that id times 512 plus its offset in the block (x fastest): measurements come view
+    by view and block by block, here in runs of one block, blocks repeating from view to view
+    and many sharing their z and y, whose low bits alone a poor hash would look at."""
+    rng = np.random.default_rng(spread)
+    block = rng.integers(-spread, spread, size=(400, 3))
+    block[:200, 1:] = block[0, 1:]  # 200 blocks in one x row
+    runs = [np.repeat(block[rng.integers(0, len(block))][None], rng.integers(1, 30), axis=0) * 8
+            + rng.integers(0, 8, size=(1, 3)) for _ in range(3000)]
+    vox = np.concatenate(runs)
+    keys = np.array([voxel_key(*v) for v in vox], dtype=np.int64)
+    blocks = np.floor_divide(vox, 8)
+    _, first, inverse = np.unique(blocks, axis=0, return_index=True, return_inverse=True)
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
+    local = vox - blocks * 8
+    expected = rank[inverse.ravel()] * 512 + (local[:, 2] * 8 + local[:, 1]) * 8 + local[:, 0]
+    np.testing.assert_array_equal(P._accumulator_cells(keys, 8), expected)

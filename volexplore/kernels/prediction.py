@@ -578,15 +578,32 @@ def _block_of(key, sh):
 @njit(cache=True, error_model="numpy")
 def _accumulator_cells(keys, res):
     """A dense accumulator index for every measurement's voxel key: blocks get
-    consecutive ids as they first appear (one small hash over blocks, grown as
-    needed; measurements come block by block, so the last block is usually the
-    one), and a voxel's cell is ``block id * res^3 + its offset in the block``."""
+    consecutive ids as they first appear (one small open-addressing hash over blocks;
+    measurements come block by block, so the last block is usually the one), and a
+    voxel's cell is ``block id * res^3 + its offset in the block``.
+
+    The hash is sized once, from the number of block changes along the keys (at most
+    that many distinct blocks, at most half full), so no array is reassigned inside the
+    loop (numba would count references on every pass: that cost 20 times the loop), and
+    the slot is the top bits of the key times 2^64 / phi (Fibonacci hashing: the bottom
+    bits of the product see only the low bits of the key, its z and part of its y)."""
     sh = block_shift(res)
     m = res - 1
     n = keys.shape[0]
-    cap = 1024
-    bkeys = np.empty(cap, dtype=np.int64)
-    bids = np.full(cap, -1, dtype=np.int64)
+    changes = 0
+    last_block = np.int64(-1)
+    for e in range(n):
+        block = _block_of(keys[e], sh)
+        if block != last_block:
+            changes += 1
+            last_block = block
+    bits = 4
+    while (1 << bits) < 2 * changes:
+        bits += 1
+    bkeys = np.empty(1 << bits, dtype=np.int64)
+    bids = np.full(1 << bits, -1, dtype=np.int64)
+    mask = (1 << bits) - 1
+    drop = np.uint64(64 - bits)
     cell = np.empty(n, dtype=np.int64)
     n_ids = 0
     last_block = np.int64(-1)
@@ -596,10 +613,9 @@ def _accumulator_cells(keys, res):
         k = keys[e]
         block = _block_of(k, sh)
         if block != last_block:
-            if 2 * (n_ids + 1) > cap:  # keep the load at most 1/2: rehash into twice the size
-                bkeys, bids = _grow_block_hash(bkeys, bids)
-                cap = bids.shape[0]
-            slot = _block_slot_in(bkeys, bids, block)
+            slot = np.int64((np.uint64(block) * np.uint64(0x9E3779B97F4A7C15)) >> drop)
+            while bids[slot] >= 0 and bkeys[slot] != block:
+                slot = (slot + 1) & mask
             if bids[slot] < 0:
                 bkeys[slot] = block
                 bids[slot] = n_ids
@@ -611,29 +627,6 @@ def _accumulator_cells(keys, res):
         uz = k & m21
         cell[e] = (last_id << (3 * sh)) | (((uz & m) * res + (uy & m)) * res + (ux & m))
     return cell
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _block_slot_in(bkeys, bids, block):
-    """The slot of ``block`` in the open-addressing hash ``bkeys``/``bids`` (its own, or the empty one it would take)."""
-    mask = bids.shape[0] - 1
-    slot = ((block * 0x9E3779B97F4A7C15) >> 17) & mask
-    while bids[slot] >= 0 and bkeys[slot] != block:
-        slot = (slot + 1) & mask
-    return slot
-
-
-@njit(cache=True, error_model="numpy")
-def _grow_block_hash(bkeys, bids):
-    cap = 2 * bids.shape[0]
-    new_keys = np.empty(cap, dtype=np.int64)
-    new_ids = np.full(cap, -1, dtype=np.int64)
-    for i in range(bids.shape[0]):
-        if bids[i] >= 0:
-            slot = _block_slot_in(new_keys, new_ids, bkeys[i])
-            new_keys[slot] = bkeys[i]
-            new_ids[slot] = bids[i]
-    return new_keys, new_ids
 
 
 @njit(cache=True, inline="always", error_model="numpy")
