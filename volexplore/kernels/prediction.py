@@ -584,9 +584,10 @@ def _accumulator_cells(keys, res):
 
     The hash is sized once, from the number of block changes along the keys (at most
     that many distinct blocks, at most half full), so no array is reassigned inside the
-    loop (numba would count references on every pass: that cost 20 times the loop), and
-    the slot is the top bits of the key times 2^64 / phi (Fibonacci hashing: the bottom
-    bits of the product see only the low bits of the key, its z and part of its y)."""
+    loop (a hash grown in the loop made the same look-ups 14 times slower: numba's
+    reference counting of the reassigned arrays, presumably), and the slot is the top bits
+    of the key times 2^64 / phi (Fibonacci hashing: the bottom bits of the product see
+    only the low bits of the key, its z and part of its y)."""
     sh = block_shift(res)
     m = res - 1
     n = keys.shape[0]
