@@ -221,19 +221,23 @@ def test_frontier_goal_cells_are_where_a_level_look_around_sees_the_cluster():
     assert flat.sight(0.5, camera).shape == (7, 7, 1) and flat.sight(0.5, camera).all()
 
 
-def test_goal_cells_filtered_over_the_clusters_box_equal_the_whole_grids():
-    """``WavefrontGrid.within`` filters only the box of the mask grown by the footprint; on
-    random masks and an asymmetric-sized footprint it equals the filter over the whole grid."""
+def test_goal_cells_stamped_from_the_clusters_cells_equal_the_whole_grids_filter():
+    """``WavefrontGrid.within`` stamps the footprint at each cell of the mask; on random masks
+    (up to 200 cells, at the grid's edges too) and footprints, symmetric or not, it equals
+    ndimage's maximum filter over the whole grid, with and without the cells given."""
     from scipy import ndimage
     from volexplore.frontier import WavefrontGrid
     rng = np.random.default_rng(0)
-    footprint = rng.random((11, 11, 7)) < 0.5
-    footprint |= footprint[::-1, ::-1, ::-1]
-    for _ in range(100):
+    for trial in range(120):
+        footprint = rng.random((11, 11, 7) if trial % 2 else (5, 9, 3)) < 0.5
+        if trial % 3:
+            footprint |= footprint[::-1, ::-1, ::-1]
         mask = np.zeros((30, 25, 12), dtype=bool)
-        mask[tuple(rng.integers(0, (30, 25, 12), size=(int(rng.integers(0, 6)), 3)).T)] = True
+        count = int(rng.integers(0, 200 if trial % 4 == 0 else 6))
+        mask[tuple(rng.integers(0, (30, 25, 12), size=(count, 3)).T)] = True
         whole = ndimage.maximum_filter(mask.astype(np.uint8), footprint=footprint, mode="constant") > 0
         assert np.array_equal(WavefrontGrid.within(mask, footprint), whole)
+        assert np.array_equal(WavefrontGrid.within(mask, footprint, np.argwhere(mask)), whole)
 
 
 def corridor_tree(direction_deg: float, half_width: float = 0.22) -> PrimitiveTree:

@@ -37,7 +37,7 @@ def agents():
 
 def compile_half(half: str) -> None:
     """Call the kernels of one half (see :data:`HALVES`) through a run's own objects."""
-    from volexplore.frontier import cluster_frontiers, mark_boxes, wavefront
+    from volexplore.frontier import cluster_frontiers, mark_boxes, stamp, wavefront
     from volexplore.kernels.queries import near_tsdf
     from volexplore.tsdf import VoxelState, build_tsdf
     explorers = list(agents())
@@ -62,6 +62,7 @@ def compile_half(half: str) -> None:
             wavefront(np.ones((2, 2, 1), dtype=bool), np.eye(2, dtype=bool)[:, :, None])
             corner = np.zeros((1, 3), dtype=np.int64)
             mark_boxes(np.zeros((2, 2, 1), dtype=bool), corner, corner)  # the global layer's cells to ask again
+            stamp(np.zeros((2, 2, 1), dtype=bool), corner, corner)  # its clusters' sight footprints
             cluster_frontiers(np.zeros((2, 3)), 0.05)  # its clusters
             if not explorer.planar:  # the 3D evaluation's surface look-up
                 near_tsdf(np.zeros((1, 3)), 0.1, agent.tsdf.view())

@@ -184,17 +184,19 @@ class WavefrontGrid:
 
     @staticmethod
     def within(mask: np.ndarray, footprint: np.ndarray, cells: np.ndarray | None = None) -> np.ndarray:
-        """Cells with a cell of ``mask`` at an offset of ``footprint`` (symmetric).  Filtered
-        over the box of ``mask``'s cells grown by the footprint only (nothing outside it can
-        be reached: a cluster is small against the grid, the 3D footprint has ~850 cells).
-        ``cells``: the (N, 3) indices of ``mask``'s cells, where the caller has them (spares a
-        search of the whole grid)."""
+        """Cells with a cell of ``mask`` at an offset of ``footprint`` (a grey dilation):
+        the footprint stamped at each of ``mask``'s cells, a cost that follows the cluster's
+        cells (the 3D footprint has ~850 cells), not the box it spans.  ``cells``: the (N, 3)
+        indices of ``mask``'s cells, where the caller has them (spares a search of the whole
+        grid)."""
         out = np.zeros(mask.shape, dtype=bool)
         idx = np.argwhere(mask) if cells is None else cells
         if not len(idx):
             return out
-        box = WavefrontGrid.box(idx, footprint, mask.shape)
-        out[box] = ndimage.maximum_filter(mask[box].astype(np.uint8), footprint=footprint, mode="constant") > 0
+        # ndimage.maximum_filter's answer (mode "constant"): cell i is set where mask has a
+        # cell at i + o for an offset o of the footprint, so each cell c stamps c - o.
+        offsets = np.argwhere(footprint) - np.array(footprint.shape) // 2
+        stamp(out, np.ascontiguousarray(idx, dtype=np.int64), np.ascontiguousarray(-offsets, dtype=np.int64))
         return out
 
     @staticmethod
@@ -1038,6 +1040,17 @@ def open_tour(cost: np.ndarray) -> list[int]:
                     order[a:b + 1] = order[a:b + 1][::-1]
                     improved = True
     return order[1:-1]
+
+
+@njit(cache=True)
+def stamp(mask, cells, offsets):
+    """Set ``mask`` at every cell ``cells[i] + offsets[k]`` inside it ((N, 3) and (K, 3))."""
+    nx, ny, nz = mask.shape
+    for i in range(cells.shape[0]):
+        for k in range(offsets.shape[0]):
+            a, b, c = cells[i, 0] + offsets[k, 0], cells[i, 1] + offsets[k, 1], cells[i, 2] + offsets[k, 2]
+            if 0 <= a < nx and 0 <= b < ny and 0 <= c < nz:
+                mask[a, b, c] = True
 
 
 @njit(cache=True)

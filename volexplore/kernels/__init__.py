@@ -22,7 +22,8 @@ TOP_LEVEL = ("volexplore.kernels.integration:incidence_factors", "volexplore.ker
              "volexplore.kernels.prediction:predict_depths", "volexplore.kernels.prediction:band_measurements",
              "volexplore.kernels.prediction:pack", "volexplore.kernels.prediction:sort_by_key",
              "volexplore.kernels.prediction:tree_values", "volexplore.frontier:wavefront",
-             "volexplore.frontier:mark_boxes", "volexplore.frontier:connected_voxels")
+             "volexplore.frontier:mark_boxes", "volexplore.frontier:stamp",
+             "volexplore.frontier:connected_voxels")
 
 
 def uncached_kernels() -> list[str]:
