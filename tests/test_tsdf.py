@@ -344,14 +344,34 @@ def test_frontiers_are_unseen_voxels_next_to_seen_free_ones(planar):
         T = np.eye(4)
     tsdf.integrate(depth, sensor, T)
     lo, hi = np.full(3, -1.0), np.array([1.0, 1.0, 1.5])
-    found = tsdf.frontiers(lo, hi)
+    found, expected = tsdf.frontiers(lo, hi), brute_force_frontiers(tsdf, lo, hi, planar)
+    assert len(expected) > 20
+    key = lambda p: set(map(tuple, np.round(p / tsdf.voxel_size).astype(np.int64)))
+    assert key(found) == key(expected) and len(found) == len(expected)
+
+
+def brute_force_frontiers(tsdf, lo, hi, planar):
+    """The unseen face neighbours of every seen-free voxel, inside ``lo..hi``."""
     centres, _, _, _ = tsdf.voxels(VoxelState.SEEN_FREE)
     idx = np.round(centres / tsdf.voxel_size).astype(np.int64)
     steps = [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0)] + ([] if planar else [(0, 0, 1), (0, 0, -1)])
     cand = np.unique((idx[:, None, :] + np.array(steps)[None]).reshape(-1, 3), axis=0) * tsdf.voxel_size
     cand = cand[np.all((cand >= lo) & (cand <= hi), axis=1)]
-    expected = cand[tsdf.query(cand)[2] == VoxelState.UNKNOWN]
-    assert len(expected) > 20
+    return cand[tsdf.query(cand)[2] == VoxelState.UNKNOWN]
+
+
+def test_frontiers_of_a_block_just_inside_the_bounds():
+    """A ball of free voxels inside block (0, 0, 0), the bounds its eight voxels a side and a
+    centimetre: the frontier voxels on the block's faces are in, those of the shell around it
+    (voxel -1 and 8 on an axis: the next blocks) are out, though every voxel of the block is
+    inside the bounds (the test fails where the kernel takes the block for one whose face
+    neighbours are all inside)."""
+    tsdf = vx.GaussianTSDF(0.05, trunc_pos=0.3)
+    tsdf.mark_free(np.array([[0.2, 0.2, 0.2]]), 0.17)
+    lo, hi = np.full(3, -0.01), np.full(3, 0.36)
+    found, expected = tsdf.frontiers(lo, hi), brute_force_frontiers(tsdf, lo, hi, False)
+    shell = brute_force_frontiers(tsdf, lo - 0.05, hi + 0.05, False)
+    assert len(expected) > 20 and len(shell) > len(expected)
     key = lambda p: set(map(tuple, np.round(p / tsdf.voxel_size).astype(np.int64)))
     assert key(found) == key(expected) and len(found) == len(expected)
 

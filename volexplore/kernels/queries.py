@@ -269,6 +269,11 @@ def frontier_keys(view, lo, hi, planar, blocks):
         first = n
         base = slot * res * r2
         free = view.block_free[slot]
+        # Every face neighbour of the block's voxels inside the bounds (the one-voxel shell
+        # around it is): no voxel of it needs the test (a voxel's centre, index times vs, is
+        # monotone in the index).
+        inside = (lo[0] <= (bx - 1) * vs and (bx + res) * vs <= hi[0] and lo[1] <= (by - 1) * vs
+                  and (by + res) * vs <= hi[1] and lo[2] <= (bz - 1) * vs and (bz + res) * vs <= hi[2])
         for l in range(res * r2):
             if state[base + l] != SEEN_FREE:
                 continue
@@ -278,7 +283,7 @@ def frontier_keys(view, lo, hi, planar, blocks):
             ix, iy, iz = bx + lx, by + ly, bz + lz
             for s in range(n_steps):
                 jx, jy, jz = ix + steps[s, 0], iy + steps[s, 1], iz + steps[s, 2]
-                if not in_bounds(lo, hi, jx * vs, jy * vs, jz * vs):
+                if not inside and not in_bounds(lo, hi, jx * vs, jy * vs, jz * vs):
                     continue
                 kx, ky, kz = lx + steps[s, 0], ly + steps[s, 1], lz + steps[s, 2]
                 if 0 <= kx < res and 0 <= ky < res and 0 <= kz < res:
