@@ -717,7 +717,7 @@ class GaussianTSDF:
         "Surfaces")."""
         front, front_value, behind, behind_value = mesh_closure(
             self.view(), np.ascontiguousarray(idx, dtype=np.int64), np.ascontiguousarray(mean, dtype=np.float32),
-            FACE_STEPS, float(self.trunc_pos), bool(self.normal_corrected))
+            float(self.trunc_pos), bool(self.normal_corrected))
         return (*_average_by_index(front, front_value), *_average_by_index(behind, behind_value))
 
     def _extract_slice_mesh(self) -> o3d.geometry.TriangleMesh:

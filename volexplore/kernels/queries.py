@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit, prange
 
 from .integration import project
-from .voxels import SEEN_FREE, TSDF, UNKNOWN, block_shift, block_slot, in_bounds, lookup, voxel_key
+from .voxels import FACE_STEPS, SEEN_FREE, TSDF, UNKNOWN, block_shift, block_slot, in_bounds, lookup, voxel_key
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -255,8 +255,8 @@ def frontier_keys(view, lo, hi, planar, blocks):
     n = 0
     m = res - 1
     r2 = res * res
-    steps = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
-    n_steps = 4 if planar else 6
+    steps = FACE_STEPS
+    n_steps = 4 if planar else 6  # x and y first: the slice's in-layer neighbours
     for q in range(blocks.shape[0]):
         bx, by, bz = blocks[q, 0] * res, blocks[q, 1] * res, blocks[q, 2] * res
         slot = block_slot(view, bx, by, bz)
@@ -470,12 +470,12 @@ def select_voxels(keys, slots, res, state, which):
 
 
 @njit(cache=True, error_model="numpy")
-def mesh_closure(view, idx, mean, steps, trunc_pos, normal_corrected):
+def mesh_closure(view, idx, mean, trunc_pos, normal_corrected):
     """The voxels that mesh extraction lets take part beside the TSDF voxels ``idx`` (N, 3
     voxel indices, means ``mean`` (N,) float32), and the value each proposes
     (:meth:`GaussianTSDF._extract_volume_mesh` says why): ``(front, front_value, behind,
     behind_value)``, flat buffer indices and float32 values, one entry per voxel and face step
-    (``steps``, (6, 3)) that proposes, voxel by voxel in the given order and step by step.
+    (:data:`FACE_STEPS`) that proposes, voxel by voxel in the given order and step by step.
 
     ``front``: the seen-free face neighbour ``f = v + s`` of a voxel ``v`` less than a voxel
     behind its surface (``-vs < mu_v <= 0``), where the voxel ``b = v - s`` opposite is
@@ -490,6 +490,7 @@ def mesh_closure(view, idx, mean, steps, trunc_pos, normal_corrected):
     state, mean_buf = view.state, view.mean
     f_vs, f_near, f_free_min = np.float32(vs), np.float32(0.5 * trunc_pos), np.float32(-0.75 * vs)
     f_half_vs, f_trunc, half = np.float32(0.5 * vs), np.float32(trunc_pos), np.float32(0.5)
+    steps = FACE_STEPS
     n, k = idx.shape[0], steps.shape[0]
     front = np.empty(n * k, dtype=np.int64)
     front_value = np.empty(n * k, dtype=np.float32)
