@@ -157,7 +157,7 @@ def test_the_mesh_closure_kernel_is_its_array_formulation(normal_corrected):
     want = closure_by_array_ops(tsdf)
     assert len(got[0]) > 100 and len(got[2]) > 100
     for g, w in zip(got, want):
-        assert g.dtype == w.dtype or g.dtype.kind == w.dtype.kind
+        assert g.dtype.kind == w.dtype.kind
         np.testing.assert_array_equal(g, w)
 
 

@@ -10,14 +10,21 @@ TOOL = Path(__file__).resolve().parents[1] / "tools" / "warmup.py"
 
 from volexplore.kernels import TOP_LEVEL, uncached_kernels
 
-PROBE = f"""
+# Both halves of the warm-up in one process, then the signatures each top-level kernel holds.
+WARM = f"""
 import importlib, runpy, sys
 tool = runpy.run_path({str(TOOL)!r})
 for half in tool["HALVES"]:
     tool["compile_half"](half)
-for name in {list(TOP_LEVEL)!r}:
-    module, attr = name.split(":")
-    if not getattr(importlib.import_module(module), attr).signatures:
+
+def signatures():
+    return {{name: list(getattr(importlib.import_module(name.split(":")[0]), name.split(":")[1]).signatures)
+             for name in {list(TOP_LEVEL)!r}}}
+"""
+
+PROBE = WARM + """
+for name, sigs in signatures().items():
+    if not sigs:
         print("not compiled:", name)
 """
 
@@ -28,17 +35,12 @@ def test_the_two_halves_compile_every_top_level_kernel():
     assert "not compiled" not in out.stdout, out.stdout
 
 
-RUN_PROBE = PROBE.replace('    if not getattr', '    if False and getattr') + """
+RUN_PROBE = WARM + """
 from volexplore.config import PLANNER_KINDS, config_from_dict
 from volexplore.explorer import Explorer
 from volexplore.runner import scene_config
 from volexplore.world import World
 import volexplore as vx
-from volexplore.kernels import TOP_LEVEL
-
-def signatures():
-    return {name: list(getattr(importlib.import_module(name.split(":")[0]), name.split(":")[1]).signatures)
-            for name in TOP_LEVEL}
 
 before = signatures()
 for name in ("office", "intel"):
@@ -60,8 +62,9 @@ for name, sigs in signatures().items():
 
 def test_a_run_calls_the_kernels_with_the_signatures_the_warmup_compiled():
     """A 3D and a 2D run of each planner (the paper's with its global layer planning from the
-    first step), with map logs, after the two halves: no kernel is called with a signature the warm-up did not compile (it would
-    compile in the user's first command: a strided pose column once cost the office run 14 s)."""
+    first step), with map logs, after the two halves: no kernel is called with a signature the
+    warm-up did not compile (it would compile in the user's first command: a strided pose
+    column once cost the office run 14 s)."""
     out = subprocess.run([sys.executable, "-c", RUN_PROBE], capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "compiled by the run" not in out.stdout, out.stdout

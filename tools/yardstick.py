@@ -18,6 +18,7 @@ milliseconds of ``--repeats`` runs) and one line to paste:
 from __future__ import annotations
 
 import argparse
+import itertools
 import statistics
 import time
 
@@ -55,7 +56,7 @@ def main() -> None:
     camera = vx.PinholeCamera.from_fov(640, 480, 58.0, 45.0)
     poses = scripted_views(scene, 8)
     frames = [scene.render_depth(camera, T, rng=np.random.default_rng(0)) for T in poses]
-    views = iter(range(10**9))
+    views = itertools.count()  # the views in turn
 
     def cast() -> None:
         scene.render_depth(camera, poses[next(views) % len(poses)])
