@@ -112,6 +112,7 @@ def test_short_3d_exploration_of_a_mesh_file(tmp_path, given):
     # variances) falls as the map grows and sharpens; coverage rises.
     assert data["entropy"][-1] < data["entropy"][0]
     assert data["coverage_per_step"][-1] > data["coverage_per_step"][0] > 0
+    assert len(data["unreachable_per_step"]) == 41 and min(data["unreachable_per_step"]) >= 0
     # The robot moved, only through space the map knew free (ground-truth clearance).
     assert data["path_length_m"] > 0.5
     assert data["min_clearance_m"] >= 0.2

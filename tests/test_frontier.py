@@ -285,12 +285,16 @@ def test_the_run_ends_when_no_cluster_is_reachable_and_the_map_stops_growing():
     none is reachable, and the map has stopped growing, for ``frontier.unreachable_steps``
     steps in a row: the agent stops and says why."""
     agent, T, turn = _agent_with_no_reachable_cluster(unreachable_steps=3)
-    decisions = [agent.next_motion(T) for _ in range(3)]
+    decisions, counts = [], []
+    for _ in range(3):
+        decisions.append(agent.next_motion(T))
+        counts.append(agent.unreachable_steps)  # what the recording's metrics/unreachable_steps shows
     assert [d.primitive for d in decisions[:2]] == [turn, turn]  # the tree's step meanwhile
+    assert counts == [1, 2, 3]
     assert decisions[2].primitive is None
     assert decisions[2].stop_reason == ("no reachable frontier cluster left, and the map did not grow in 3 steps")
     agent.seen_cells.append(2000)  # the map grows again: the count starts over
-    assert agent.next_motion(T).primitive is turn
+    assert agent.next_motion(T).primitive is turn and agent.unreachable_steps == 0
 
 
 def test_the_run_ends_when_the_robot_stands_still_with_no_cluster_reachable():

@@ -178,6 +178,12 @@ class Agent:
                                                     f"frontier cluster, and the map did not grow")
         return Decision(plan.first_step, plan)
 
+    @property
+    def unreachable_steps(self) -> int:
+        """Steps in a row with frontier clusters left, none reachable, and the map not growing
+        (what ``frontier.unreachable_steps`` stops the run at)."""
+        return self._unreachable_for
+
     def _global_step(self, T_world_body: np.ndarray, stalled: bool) -> Plan:
         """The global layer's plan from ``T_world_body``; a hand-over by a stall starts a hold
         (``frontier.hold_visit``), which ends with the visit (a try counted) or with no step."""

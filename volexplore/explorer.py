@@ -44,6 +44,8 @@ class StepRecord:
     clearance_m: float  #: evaluation only: ground-truth clearance of the robot along the last motion
     frontier_step: bool = False  #: the global layer chose the step (the tree found too little, or the map stopped growing)
     planned: bool = True  #: False for the start's look-around turns (no plan)
+    #: steps in a row with frontier clusters left, none reachable, the map not growing (Agent.unreachable_steps)
+    unreachable_steps: int = 0
 
 
 @dataclass
@@ -75,6 +77,8 @@ class ExplorationResult:
             "trajectory": [s.T_world_sensor.reshape(-1).tolist() for s in self.steps],
             "min_clearance_m": min((s.clearance_m for s in self.steps), default=math.nan),
             "frontier_steps": sum(s.frontier_step for s in self.steps),
+            # per step: how long no frontier cluster had been reachable with the map not growing
+            "unreachable_per_step": [s.unreachable_steps for s in self.steps],
         }
 
 
@@ -182,6 +186,7 @@ class Explorer:
                 rec = self.record(step, stats, plan, along)
                 rec.frontier_step = decision.towards_frontier
                 rec.planned = plan is not None
+                rec.unreachable_steps = agent.unreachable_steps
                 result.steps.append(rec)
                 if callback:
                     callback(rec, plan, depth)

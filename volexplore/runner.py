@@ -305,7 +305,8 @@ def _log_goal(recorder: Recorder, explorer: Explorer, rec: StepRecord, logged: l
 def _log_step(recorder: Recorder, explorer: Explorer, rec: StepRecord, plan: Plan | None, depth: np.ndarray,
               trajectory: np.ndarray) -> None:
     metrics = {"entropy": rec.entropy, "average_entropy": rec.average_entropy, "tsdf_cells": rec.tsdf_cells,
-               "seen_cells": rec.seen_cells, "coverage": rec.coverage, "path_length_m": rec.path_length_m}
+               "seen_cells": rec.seen_cells, "coverage": rec.coverage, "path_length_m": rec.path_length_m,
+               "unreachable_steps": rec.unreachable_steps}
     if plan is not None:
         metrics.update(plan_time_s=rec.plan_time_s, best_value=rec.best_value, tree_nodes=rec.tree_nodes,
                        horizon=rec.horizon, frontier_step=float(rec.frontier_step),
