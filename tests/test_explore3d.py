@@ -112,7 +112,7 @@ def test_short_3d_exploration_of_a_mesh_file(tmp_path, given):
     # variances) falls as the map grows and sharpens; coverage rises.
     assert data["entropy"][-1] < data["entropy"][0]
     assert data["coverage_per_step"][-1] > data["coverage_per_step"][0] > 0
-    assert len(data["unreachable_per_step"]) == 41 and min(data["unreachable_per_step"]) >= 0
+    assert len(data["unreachable_per_step"]) == 41
     # The robot moved, only through space the map knew free (ground-truth clearance).
     assert data["path_length_m"] > 0.5
     assert data["min_clearance_m"] >= 0.2
@@ -122,6 +122,10 @@ def test_short_3d_exploration_of_a_mesh_file(tmp_path, given):
     rec = read_recording(rrd)
     for name in ("accuracy_m", "completeness", "map_bytes", "seen_volume_m3"):
         assert name in rec.metrics
+    # The count the unreachable stop uses: the same per step in the recording as in the summary.
+    unreachable = rec.series("unreachable_steps")
+    assert unreachable.step.tolist() == list(range(41))  # the start (step 0) too
+    assert unreachable.values.tolist() == data["unreachable_per_step"]
     assert len(o3d.io.read_triangle_mesh(str(mesh)).triangles) > 100
     if given:
         start = np.array(data["trajectory"][0]).reshape(4, 4)
