@@ -397,6 +397,69 @@ def test_against_ground_truth_the_strict_rule_admits_no_position_within_the_radi
     assert plain.num_violations > 0 and plain.min_clearance < 0.2
 
 
+def grazing_wall(views):
+    """A wall (the plane x = -0.566 m, 1.6 cm in front of a voxel-centre plane) seen along
+    its length from 0.57-0.67 m beside it (Kinect-like noise beyond the first view), as a
+    corridor's wall is; returns the scene and exploration's map of it (eq. (7) as printed)."""
+    from test_surfaces import plane_scene
+
+    cam = vx.PinholeCamera.from_fov(160, 120, 58.0, 45.0, min_range=0.5, max_range=4.5)
+    scene, _ = plane_scene((1.0, 0.0, 0.0), -0.566)
+    rng = np.random.default_rng(0)
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.25, normal_corrected=False)
+    for k in range(views):
+        T = np.eye(4)  # the camera looks along +z, the wall at incidence factors 0.13-0.55
+        T[2, 3], T[0, 3] = -0.25 * k, 0.1 * math.sin(k)
+        tsdf.integrate(scene.render_depth(cam, T, rng=rng if k else None), cam, T)
+    return scene, tsdf
+
+
+def test_against_ground_truth_the_strict_rule_keeps_the_radius_from_a_wall_seen_at_grazing_incidence():
+    """A corridor's wall seen only along its length (16 noisy views, incidence factors
+    0.13-0.55; exploration's map, eq. (7) as printed), 1.6 cm in front of a voxel-centre
+    plane: the voxels there hold means of about 0.05 m (eq. (7)'s h overstates the distance
+    across the wall by 1 / c).  The strict rule admits no position within the robot's radius
+    of the wall (``surface_bound`` reads the crossing towards the voxels behind it); the plain
+    rule, which reads the means alone, admits over a hundred, down to 0.18 m (as the strict
+    rule did before the bound)."""
+    from volexplore.evaluation import check_collision_rule
+
+    scene, tsdf = grazing_wall(views=16)
+    check = check_collision_rule(tsdf, scene, 0.2, num_positions=50_000)
+    assert check.num_admitted > 1500 and check.num_violations == 0 and check.min_clearance >= 0.2
+    plain = check_collision_rule(tsdf, scene, 0.2, strict=False, num_positions=50_000)
+    assert plain.num_admitted > 1500 and plain.num_violations > 100 and plain.min_clearance < 0.19
+
+
+def test_the_strict_rule_bounds_a_mean_by_the_crossing_towards_its_neighbour_eq7():
+    """A wall at z = 2.02 m seen head-on, the means of the voxels in front of and behind it set
+    by hand to three times their distances (0.21, 0.06, -0.09 m at z = 1.95, 2.0, 2.05 m), as
+    eq. (7)'s projective h overstates them at an incidence factor of 1/3.  A position at
+    z = 1.81 m (0.21 m from the wall, less than the strict rule's need of 0.219 m) passes on
+    the means alone (0.06 + 0.19 m); the crossing towards the neighbour behind the wall,
+    0.05 * 0.06 / 0.15 = 0.02 m from the voxel at z = 2.0 (``surface_bound``), fails it, and
+    0.23 m from the wall (z = 1.79) it passes.  The band behind the wall unknown instead, the
+    bound is 0: only the sign of the voxel at z = 2.0 is trusted, and z = 1.79 fails too."""
+    from volexplore.kernels.queries import surface_bound
+
+    tsdf, _ = wall_map(2.02)
+    mean, precision, state = tsdf._buffers()
+    flat = {z: tsdf._flat_indices(np.array([[0, 0, k]]))[0][0] for z, k in ((1.95, 39), (2.0, 40), (2.05, 41))}
+    assert all(state[i] == vx.VoxelState.TSDF for i in flat.values())
+    for z, value in ((1.95, 0.21), (2.0, 0.06), (2.05, -0.09)):
+        mean[flat[z]] = value
+    pred = MeasurementPredictor(tsdf, vx.RowSensor(10, 60.0), sigma0=1.0, bounds=BOUNDS)
+    near, far = np.array([[0.0, 0.0, 1.81]]), np.array([[0.0, 0.0, 1.79]])
+    assert surface_bound(tsdf.view(), 0, 0, 40, np.float32(0.06), False) == pytest.approx(0.02, abs=1e-6)
+    assert surface_bound(tsdf.view(), 0, 0, 39, np.float32(0.21), False) == pytest.approx(0.21, abs=1e-6)
+    assert not pred.known_free(near, 0.2)[0]
+    assert pred.known_free(far, 0.2)[0]
+    state[flat[2.05]] = vx.VoxelState.UNKNOWN
+    pred.refresh()
+    assert surface_bound(tsdf.view(), 0, 0, 40, np.float32(0.06), False) == 0.0
+    assert not pred.known_free(near, 0.2)[0] and not pred.known_free(far, 0.2)[0]
+
+
 def test_the_collision_rule_passes_balls_in_all_free_blocks_as_its_voxel_loop_does():
     """``ball_known_free``'s fast path (every block within a voxel of the reach all seen free:
     pass) gives the answers of the voxel loop itself, which a table of no free block forces,

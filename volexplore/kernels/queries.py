@@ -35,11 +35,18 @@ def ball_known_free(points, radius, view, region, body, strict, beside):
     on the segment from ``p`` to the nearest surface point have ``mu_v + e <= D`` in front
     of it and ``e < D`` behind it, and fail.  For an exact signed distance the rule is the
     clearance test itself at any position, not only at voxel centres.  Voxels up to half
-    a voxel diagonal outside the ball are tested the same way when they are known (a
-    surface can lie between a voxel centre inside the ball and one outside it).  Voxels
-    inside the robot's current ball (radius around ``body``) are exempt: it stands there.
+    a voxel diagonal ``s`` outside the ball (the reach, ``radius + s``) are tested the same
+    way when they are known (a surface can lie between a voxel centre inside the ball and
+    one outside it).  Voxels inside the robot's current ball (radius around ``body``) are
+    exempt: it stands there.  (The mean is a distance across the surface where the map
+    stores one, ``GaussianTSDF.perpendicular_free``; in an eq. (7) map a grazing ray's ``h``
+    overstates it by ``1 / c``: see ``strict``.)
 
-    ``need`` is the radius (plain rule); with ``strict`` (3D) seen-free voxels beside the
+    ``need`` is the radius (plain rule); with ``strict`` (3D) a TSDF voxel in front of a
+    surface passes only if ``b + e >= need`` too, with ``b`` the bound of
+    :func:`surface_bound` on its distance from its face neighbours (at a wall seen at grazing
+    incidence eq. (7)'s ``h`` overstates the distance across it by ``1 / c``: a voxel 1.6 cm
+    from it held a mean of 0.1 m), seen-free voxels beside the
     surface block within the reach (above), and ``need`` adds the sampling margin
     ``2 s^2 / radius`` with ``s`` half a voxel diagonal, the second-order excess of
     ``mu_v + e`` over the true distance for a voxel centre up to ``s`` off the segment
@@ -120,6 +127,10 @@ def _ball_free_one(q, points, radius, view, lo, hi, layer_z, r, reach, need, bod
                     # only the sign is trusted: the voxel must lie outside the needed radius.
                     if (mu + e < need) if mu > 0.0 else (e < need):
                         return False
+                    if strict and mu > 0.0 and e < need and surface_bound(view, ix, iy, iz, mu, planar) + e < need:
+                        # In front of a surface, and nearer to it than its mean says: the crossing
+                        # towards a face neighbour behind it, or unknown space beside it.
+                        return False
                 elif strict and _beside_memo(beside, idx, view, ix, iy, iz, planar):
                     # Seen free, yet beside a voxel within a voxel of the surface: carved at a
                     # silhouette edge (a ray passing the edge took the far depth), so the surface
@@ -150,6 +161,30 @@ def _beside_memo(beside, idx, view, ix, iy, iz, planar):
         known = 2 if beside_surface(view, ix, iy, iz, planar) else 1
         beside[idx] = known
     return known == 2
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def surface_bound(view, ix, iy, iz, mu, planar):
+    """An upper bound on how far TSDF voxel ``(ix, iy, iz)``, of mean ``mu > 0``, lies in front
+    of the surface, from its face neighbours (in the 2D slice, the four of its layer): towards
+    one behind the surface (a TSDF voxel of mean ``mu_w <= 0``) the field crosses zero
+    ``vs mu / (mu - mu_w)`` from it (linear interpolation, as marching cubes reads the map;
+    the ratio holds whatever the scale of the values, so eq. (7)'s projective ``h``, which
+    overstates the distance by ``1 / c`` on both sides, gives the crossing where it is);
+    beside an unknown voxel (or one with no block) the band behind it was never measured (a
+    wall seen at grazing incidence, the space behind it unseen), and the bound is 0.  Else ``mu``."""
+    vs, mean, state = view.voxel_size, view.mean, view.state
+    bound = mu
+    for k in range(4 if planar else 6):
+        dx = 1 if k == 0 else (-1 if k == 1 else 0)
+        dy = 1 if k == 2 else (-1 if k == 3 else 0)
+        dz = 1 if k == 4 else (-1 if k == 5 else 0)
+        idx = lookup(view, ix + dx, iy + dy, iz + dz)
+        if idx < 0 or state[idx] == UNKNOWN:
+            return 0.0
+        if state[idx] == TSDF and mean[idx] <= 0.0:
+            bound = min(bound, vs * mu / (mu - mean[idx]))
+    return bound
 
 
 @njit(cache=True, inline="always", error_model="numpy")
