@@ -443,7 +443,7 @@ def test_the_strict_rule_bounds_a_mean_by_the_crossing_towards_its_neighbour_eq7
     from volexplore.kernels.queries import surface_bound
 
     tsdf, _ = wall_map(2.02)
-    mean, precision, state = tsdf._buffers()
+    mean, _, state = tsdf._buffers()
     flat = {z: tsdf._flat_indices(np.array([[0, 0, k]]))[0][0] for z, k in ((1.95, 39), (2.0, 40), (2.05, 41))}
     assert all(state[i] == vx.VoxelState.TSDF for i in flat.values())
     for z, value in ((1.95, 0.21), (2.0, 0.06), (2.05, -0.09)):

@@ -38,9 +38,8 @@ def ball_known_free(points, radius, view, region, body, strict, beside):
     a voxel diagonal ``s`` outside the ball (the reach, ``radius + s``) are tested the same
     way when they are known (a surface can lie between a voxel centre inside the ball and
     one outside it).  Voxels inside the robot's current ball (radius around ``body``) are
-    exempt: it stands there.  (The mean is a distance across the surface where the map
-    stores one, ``GaussianTSDF.perpendicular_free``; in an eq. (7) map a grazing ray's ``h``
-    overstates it by ``1 / c``: see ``strict``.)
+    exempt: it stands there.  (In an eq. (7) map, exploration's, a grazing ray's ``h``
+    overstates the distance across the surface by ``1 / c``: see ``strict``.)
 
     ``need`` is the radius (plain rule); with ``strict`` (3D) a TSDF voxel in front of a
     surface passes only if ``b + e >= need`` too, with ``b`` the bound of
