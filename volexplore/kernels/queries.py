@@ -175,10 +175,7 @@ def surface_bound(view, ix, iy, iz, mu, planar):
     vs, mean, state = view.voxel_size, view.mean, view.state
     bound = mu
     for k in range(4 if planar else 6):
-        dx = 1 if k == 0 else (-1 if k == 1 else 0)
-        dy = 1 if k == 2 else (-1 if k == 3 else 0)
-        dz = 1 if k == 4 else (-1 if k == 5 else 0)
-        idx = lookup(view, ix + dx, iy + dy, iz + dz)
+        idx = lookup(view, ix + FACE_STEPS[k, 0], iy + FACE_STEPS[k, 1], iz + FACE_STEPS[k, 2])
         if idx < 0 or state[idx] == UNKNOWN:
             return 0.0
         if state[idx] == TSDF and mean[idx] <= 0.0:
@@ -195,10 +192,7 @@ def beside_surface(view, ix, iy, iz, planar):
     edge (projective association, eq. 6)."""
     vs, mean, state = view.voxel_size, view.mean, view.state
     for k in range(4 if planar else 6):
-        dx = 1 if k == 0 else (-1 if k == 1 else 0)
-        dy = 1 if k == 2 else (-1 if k == 3 else 0)
-        dz = 1 if k == 4 else (-1 if k == 5 else 0)
-        idx = lookup(view, ix + dx, iy + dy, iz + dz)
+        idx = lookup(view, ix + FACE_STEPS[k, 0], iy + FACE_STEPS[k, 1], iz + FACE_STEPS[k, 2])
         if idx >= 0 and state[idx] == TSDF and abs(mean[idx]) < vs:
             return True
     return False
