@@ -415,12 +415,14 @@ def test_kept_frontiers_follow_a_change_in_the_next_block():
     assert (8, 0, 0) not in found and (7, 0, 0) not in found and (9, 0, 0) in found and len(found) == 10
 
 
-@pytest.mark.parametrize("planar", [False, True])
-def test_block_culling_changes_no_voxel(planar, monkeypatch):
+@pytest.mark.parametrize("planar, corrected", [(False, True), (False, False), (True, False)])
+def test_block_culling_changes_no_voxel(planar, corrected, monkeypatch):
     """The integration visits only the blocks that the frustum and depth bounds let
-    through (candidate blocks, their modes and per-block depth bounds).  Integrating
-    with every block of the frustum's bounding box in full mode, without depth
-    bounds, must give exactly the same map."""
+    through (candidate blocks, their modes and per-block depth bounds), and bounds a
+    camera block's octants by the tiles of their own footprints.  Integrating with every
+    block of the frustum's bounding box in full mode, without depth bounds (every tile
+    from 0 to infinity, none all valid: no octant is skipped, marked at once or taken as
+    in front), must give exactly the same map."""
     from volexplore.kernels import integration as K
     from volexplore.mapping import scripted_views
     from volexplore.se3 import se3_exp
@@ -433,9 +435,9 @@ def test_block_culling_changes_no_voxel(planar, monkeypatch):
         poses = [scene.free_start(0.3) @ se3_exp(np.r_[0, 0, 0, 0, 0, yaw]) @ T_BODY_CAMERA
                  for yaw in (0.0, 2.0, 4.0)]
     else:
-        sensor = vx.PinholeCamera.from_fov(80, 60, 58.0, min_range=0.5, max_range=4.5)
-        make = lambda: vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
-        poses = scripted_views(scene, 4)
+        sensor = vx.PinholeCamera.from_fov(160, 120, 58.0, min_range=0.5, max_range=4.5)
+        make = lambda: vx.GaussianTSDF(VOXEL, trunc_pos=0.3, normal_corrected=corrected)
+        poses = scripted_views(scene, 6)
     frames = [scene.render_depth(sensor, T, rng=rng) for T in poses]
     culled = make()
     for depth, T in zip(frames, poses):
@@ -450,7 +452,14 @@ def test_block_culling_changes_no_voxel(planar, monkeypatch):
         depth = np.tile([-np.inf, np.inf, np.inf], (len(keys), 1))
         return keys, np.full(len(keys), K.FULL, np.uint8), depth
 
+    depth_tiles = K.depth_tiles
+
+    def unbounded_tiles(depth2d, factors, corrected, free_range):
+        tmin, tmax, tall, tfactor = depth_tiles(depth2d, factors, corrected, free_range)
+        return np.zeros_like(tmin), np.full_like(tmax, np.inf), np.zeros_like(tall), tfactor
+
     monkeypatch.setattr(vx.GaussianTSDF, "_candidate_keys", every_block)
+    monkeypatch.setattr(K, "depth_tiles", unbounded_tiles)
     full = make()
     for depth, T in zip(frames, poses):
         full.integrate(depth, sensor, T)

@@ -18,6 +18,8 @@ shape ``(N, 3)`` returns ``(N, 3, 3)``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -336,15 +338,21 @@ def check_pose(T: ArrayLike, name: str = "pose") -> np.ndarray:
         raise InputError(f"{name} must be a numeric 4x4 array, got {type(T).__name__}") from exc
     if arr.shape != (4, 4):
         raise InputError(f"{name} must have shape (4, 4), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    # On the 16 entries as Python floats: numpy's per-call overhead on a 4x4 array was most
+    # of the time of every integration's pose check.
+    m = arr.tolist()
+    if not all(math.isfinite(x) for row in m for x in row):
         raise InputError(f"{name} must be finite (contains NaN or inf)")
-    if np.max(np.abs(arr[3] - np.array([0.0, 0.0, 0.0, 1.0]))) > _LAST_ROW_TOL:
-        raise InputError(f"{name} last row must be [0, 0, 0, 1], got {arr[3].tolist()}")
-    R = arr[:3, :3]
-    err = float(np.max(np.abs(R.T @ R - np.eye(3))))
+    last = m[3]
+    if max(abs(last[0]), abs(last[1]), abs(last[2]), abs(last[3] - 1.0)) > _LAST_ROW_TOL:
+        raise InputError(f"{name} last row must be [0, 0, 0, 1], got {last}")
+    cols = [(m[0][j], m[1][j], m[2][j]) for j in range(3)]  # the columns of R
+    err = max(abs(sum(a * b for a, b in zip(cols[i], cols[j])) - (1.0 if i == j else 0.0))
+              for i in range(3) for j in range(3))  # max |R^T R - I|
     if err > _ORTHO_TOL:
         raise InputError(f"{name} rotation block is not orthonormal (max |R^T R - I| = {err:.3g})")
-    det = float(np.linalg.det(R))
+    (a, b, c), (d, e, f), (g, h, i) = m[0][:3], m[1][:3], m[2][:3]
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
     if abs(det - 1.0) > _ORTHO_TOL:
         raise InputError(f"{name} rotation block must have det +1 (got {det:.6g}; a reflection?)")
     return arr

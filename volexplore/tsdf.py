@@ -477,7 +477,7 @@ class GaussianTSDF:
         keys, block_mode, block_depth, buf = keys[order], block_mode[order], block_depth[order], buf[order]
         mean, precision, state = self._buffers()
         layer_lo, layer_hi = self.layer_bounds
-        K.integrate_blocks(kind, params, rot, trans, depth2d, factors, normals,
+        K.integrate_blocks(kind, params, rot, trans, depth2d, factors, normals, tiles,
                            (keys, block_mode, block_depth, buf * self.block_resolution ** 3),
                            (mean, precision, state, int(self.block_resolution), float(self.voxel_size)),
                            self.band_model(float(sensor.noise_coeff)), layer_lo, layer_hi, float(sensor.max_range))

@@ -46,6 +46,16 @@ class BandModel(NamedTuple):
     incidence_floor: float  #: the least incidence factor of a corrected band
 
 
+#: m: a voxel nearer than a block's nearest depth minus trunc_pos by this much is in front of
+#: every surface around it by more than trunc_pos, whatever the rounding (see integrate_blocks).
+CLEAR_MARGIN = 1e-6
+
+#: The most tiles of a block octant's footprint for which the integration bounds the octant
+#: by its own tiles (nearer the camera the blocks' own bounds serve).  The office's octants
+#: span 18-110 tiles (10th-90th percentile); 400 took the blocks' kernel 13-24 % faster, 36
+#: only 5 % (README, "Integration speed").
+PART_TILES = 400
+
 # Block modes of the integration (see candidate_blocks).
 FULL = np.uint8(0)
 ALL_FREE = np.uint8(1)
@@ -86,18 +96,7 @@ def associate(kind, params, img, u, v, xc, zc, noise_coeff, depth_jump):
     the rays that returned.  Where their depths differ by more than ``depth_jump`` the
     voxel sits at an occlusion edge and takes the nearest ray alone (interpolating
     across it would put a surface in mid-air)."""
-    h_img, w_img = img.shape
-    c0 = min(int(u), w_img - 2)
-    r0 = 0
-    fv = 0.0
-    if kind == PINHOLE:
-        r0 = min(int(v), h_img - 2)
-        fu = u - c0
-        fv = v - r0
-    else:
-        t0 = math.tan(params[0] + c0 * params[1])
-        t1 = math.tan(params[0] + (c0 + 1) * params[1])
-        fu = min(max((xc / zc - t0) / (t1 - t0), 0.0), 1.0)
+    r0, c0, fu, fv = _interpolation(kind, params, img, u, v, xc, zc)
     # The neighbours, unrolled: (r0, c0), (r0, c0 + 1), then the row below (camera only).
     quadratic = quadratic_noise(kind, params)
     acc = (0.0, 0.0, 0.0, np.inf, -np.inf, -1.0, 0.0, False)
@@ -113,6 +112,45 @@ def associate(kind, params, img, u, v, xc, zc, noise_coeff, depth_jump):
         lam = noise_std(best_d, noise_coeff, quadratic)
         return MEASURED, best_d, lam * lam
     return MEASURED, zsum / wsum, wl2 / (wsum * wsum)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _interpolation(kind, params, img, u, v, xc, zc):
+    """The rays that :func:`associate` interpolates: the top-left pixel ``(r0, c0)`` of the
+    neighbours and the fractions ``(fu, fv)`` towards the next column and row (``fv = 0`` for
+    the row sensor, whose fraction is linear in the homogeneous image plane, eq. 6)."""
+    h_img, w_img = img.shape
+    c0 = min(int(u), w_img - 2)
+    r0 = 0
+    fv = 0.0
+    if kind == PINHOLE:
+        r0 = min(int(v), h_img - 2)
+        fu = u - c0
+        fv = v - r0
+    else:
+        t0 = math.tan(params[0] + c0 * params[1])
+        t1 = math.tan(params[0] + (c0 + 1) * params[1])
+        fu = min(max((xc / zc - t0) / (t1 - t0), 0.0), 1.0)
+    return r0, c0, fu, fv
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def association_status(kind, params, img, u, v, xc, zc):
+    """The status alone of :func:`associate` (``MEASURED``, ``FAR_ONLY`` or
+    ``NO_MEASUREMENT``), for a voxel known to lie in front of every surface around it, by
+    more than the positive truncation: there it decides whether the voxel is seen free."""
+    r0, c0, fu, fv = _interpolation(kind, params, img, u, v, xc, zc)
+    far = False
+    for k in range(4 if kind == PINHOLE else 2):
+        wk = (fu if k & 1 else 1.0 - fu) * (fv if k & 2 else 1.0 - fv)
+        if wk <= 0.0:
+            continue
+        d = img[r0 + (k >> 1), c0 + (k & 1)]
+        if d == np.inf:
+            far = True
+        elif d == d and d != -np.inf:
+            return MEASURED
+    return FAR_ONLY if far else NO_MEASUREMENT
 
 
 @njit(cache=True, error_model="numpy")
@@ -390,6 +428,23 @@ def _tile_row(depth2d, factors, corrected, free_range, ti, tmin, tmax, tall, tfa
         tfactor[ti, tj] = cmin
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def tile_bounds(tmin, tmax, tall, tfactor, c0, c1, r0, r1):
+    """Over the tiles (:func:`depth_tiles`) that cover the pixels ``[c0, c1] x [r0, r1]``: the
+    nearest and farthest depth, the smallest incidence factor and whether every pixel is valid."""
+    dmax = -np.inf
+    dmin = np.inf
+    cmin = 1.0
+    valid = True
+    for ti in range(r0 // TILE, r1 // TILE + 1):
+        for tj in range(c0 // TILE, c1 // TILE + 1):
+            dmax = max(dmax, tmax[ti, tj])
+            dmin = min(dmin, tmin[ti, tj])
+            cmin = min(cmin, tfactor[ti, tj])
+            valid = valid and tall[ti, tj]
+    return dmin, dmax, cmin, valid
+
+
 @njit(cache=True, error_model="numpy")
 def box_footprint(kind, params, rot, trans, x0, y0, z0, sx, sy, sz, w, h):
     """The image footprint of the axis-aligned box ``[x0, x0 + sx] x [y0, y0 + sy] x
@@ -506,16 +561,7 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, tfacto
                 if c0 > c1 or r0 > r1:
                     continue
                 # Nearest and farthest surface over the footprint (tiles are conservative).
-                dmax = -np.inf
-                dmin = np.inf
-                cmin = 1.0
-                valid = True
-                for ti in range(r0 // TILE, r1 // TILE + 1):
-                    for tj in range(c0 // TILE, c1 // TILE + 1):
-                        dmax = max(dmax, tmax[ti, tj])
-                        dmin = min(dmin, tmin[ti, tj])
-                        cmin = min(cmin, tfactor[ti, tj])
-                        valid = valid and tall[ti, tj]
+                dmin, dmax, cmin, valid = tile_bounds(tmin, tmax, tall, tfactor, c0, c1, r0, r1)
                 if dmax == -np.inf:
                     continue
                 neg_reach = trunc_neg / cmin
@@ -537,12 +583,13 @@ def candidate_blocks(kind, params, rot, trans, depth2d, tmin, tmax, tall, tfacto
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def integrate_blocks(kind, params, rot, trans, depth2d, factors, normals, blocks, buffers, model, layer_lo, layer_hi,
-                     free_range):
+def integrate_blocks(kind, params, rot, trans, depth2d, factors, normals, tiles, blocks, buffers, model, layer_lo,
+                     layer_hi, free_range):
     """Projective association (eq. 6-7) and the Kalman update (eq. 10-11) of every
     voxel of the given ``blocks = (keys, block_mode, block_depth, flat_base)``
     (:func:`candidate_blocks`; ``flat_base[b]`` is ``buf_index * block_res^3``), in place in
-    ``buffers = (mean, precision, state, block_res, voxel_size)``, by the ``model``.
+    ``buffers = (mean, precision, state, block_res, voxel_size)``, by the ``model``; ``tiles``
+    are the depth image's (:func:`depth_tiles`).
 
     Per voxel, with ``h`` the interpolated depth minus the voxel's z-depth (eq. 7) and
     ``c`` the incidence factor of its nearest pixel (``factors``, :func:`incidence_factors`;
@@ -562,39 +609,102 @@ def integrate_blocks(kind, params, rot, trans, depth2d, factors, normals, blocks
     a table's edge) the widened band would reach into free space and close a false lid.
     """
     for b in prange(blocks[0].shape[0]):
-        _integrate_block(b, kind, params, rot, trans, depth2d, factors, normals, blocks, buffers, model, layer_lo,
-                         layer_hi, free_range)
+        _integrate_block(b, kind, params, rot, trans, depth2d, factors, normals, tiles, blocks, buffers, model,
+                         layer_lo, layer_hi, free_range)
 
 
 @njit(cache=True, error_model="numpy")
-def _integrate_block(b, kind, params, rot, trans, depth2d, factors, normals, blocks, buffers, model, layer_lo,
+def _integrate_block(b, kind, params, rot, trans, depth2d, factors, normals, tiles, blocks, buffers, model, layer_lo,
                      layer_hi, free_range):
     """One block of :func:`integrate_blocks` (a plain function: numba's parfor
-    transformation mis-handles this loop body when inlined into ``prange``)."""
+    transformation mis-handles this loop body when inlined into ``prange``).
+
+    A camera's block is taken as its eight octants, each bounded by the tiles of its own
+    footprint where that is small (:data:`PART_TILES`): an octant with no return around, or
+    wholly behind the band, is skipped, and one in front of every surface around it is
+    marked seen free without projecting its voxels (wholly inside the image over valid
+    pixels) or takes only the association's status.  The octants' bounds are tighter than
+    the block's and conservative by :data:`CLEAR_MARGIN`: the map is the one the voxels give
+    one by one."""
     keys, block_mode, block_depth, flat_base = blocks
     mean, precision, state, block_res, voxel_size = buffers
-    trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump, corrected, _ = model
-    r3 = block_res * block_res * block_res
-    half_voxel = 0.5 * voxel_size
+    trunc_pos, trunc_neg = model[0], model[1]
     base = flat_base[b]
     mode = block_mode[b]
     if mode == ALL_FREE:
-        for i in range(base, base + r3):
+        for i in range(base, base + block_res * block_res * block_res):
             if state[i] == UNKNOWN:
                 state[i] = SEEN_FREE
         return
     far_limit = block_depth[b, 1] + block_depth[b, 2]
     near_limit = block_depth[b, 0] - trunc_pos
+    if kind != PINHOLE or block_res % 2 == 1:
+        _integrate_part(b, 0, 0, 0, block_res, (mode, far_limit, near_limit, near_limit - CLEAR_MARGIN), kind, params,
+                        rot, trans, depth2d, factors, normals, blocks, buffers, model, layer_lo, layer_hi, free_range)
+        return
+    h, w = depth2d.shape
+    half = block_res // 2
+    side = half * voxel_size
+    unbounded = layer_lo == -np.inf and layer_hi == np.inf
+    for octant in range(8):
+        lx0, ly0, lz0 = (octant & 1) * half, ((octant >> 1) & 1) * half, (octant >> 2) * half
+        # The octant's box: its voxel centres padded by half a voxel.
+        (c0, c1, r0, r1, inside, behind, zmin, zmax, _, _) = box_footprint(
+            kind, params, rot, trans, (keys[b, 0] * block_res + lx0 - 0.5) * voxel_size,
+            (keys[b, 1] * block_res + ly0 - 0.5) * voxel_size, (keys[b, 2] * block_res + lz0 - 0.5) * voxel_size,
+            side, side, side, w, h)
+        bounds = (mode, far_limit, near_limit, near_limit - CLEAR_MARGIN)
+        if not behind:
+            if zmax <= 0.0 or c0 > c1 or r0 > r1:
+                continue  # no voxel of it projects into the image
+            if (r1 // TILE - r0 // TILE + 1) * (c1 // TILE - c0 // TILE + 1) <= PART_TILES:
+                dmin, dmax, cmin, valid = tile_bounds(tiles[0], tiles[1], tiles[2], tiles[3], c0, c1, r0, r1)
+                if dmax == -np.inf:
+                    continue  # no return around it
+                part_far = dmax + trunc_neg / cmin + CLEAR_MARGIN
+                if zmin > part_far:
+                    continue  # behind the band over its whole footprint: occluded
+                clear = max(near_limit, dmin - trunc_pos) - CLEAR_MARGIN
+                if zmax < clear:
+                    if inside and valid and unbounded:  # every voxel of it is seen free
+                        for lz in range(lz0, lz0 + half):
+                            for ly in range(ly0, ly0 + half):
+                                row = base + (lz * block_res + ly) * block_res
+                                for i in range(row + lx0, row + lx0 + half):
+                                    if state[i] == UNKNOWN:
+                                        state[i] = SEEN_FREE
+                        continue
+                    bounds = (IN_FRONT, min(far_limit, part_far), clear, clear)
+                else:
+                    bounds = (mode, min(far_limit, part_far), clear, clear)
+        _integrate_part(b, lx0, ly0, lz0, half, bounds, kind, params, rot, trans, depth2d, factors, normals, blocks,
+                        buffers, model, layer_lo, layer_hi, free_range)
+
+
+@njit(cache=True, error_model="numpy")
+def _integrate_part(b, lx0, ly0, lz0, n, bounds, kind, params, rot, trans, depth2d, factors, normals, blocks, buffers,
+                    model, layer_lo, layer_hi, free_range):
+    """The voxels ``[lx0, lx0 + n) x [ly0, ly0 + n) x [lz0, lz0 + n)`` of block ``b``, one by one,
+    within ``bounds = (mode, far_limit, near_limit, clear_limit)``: beyond ``far_limit`` a voxel
+    is behind every surface around (untouched), nearer than ``near_limit`` in front of all of
+    them (untouched once seen), nearer than ``clear_limit`` in front by more than
+    ``trunc_pos`` wherever a ray returned (seen free where some ray around it returned)."""
+    keys, block_mode, block_depth, flat_base = blocks
+    mean, precision, state, block_res, voxel_size = buffers
+    trunc_pos, trunc_neg, taper_eps, noise_coeff, depth_jump, corrected, _ = model
+    mode, far_limit, near_limit, clear_limit = bounds
+    half_voxel = 0.5 * voxel_size
+    base = flat_base[b]
     ox = keys[b, 0] * block_res
     oy = keys[b, 1] * block_res
     oz = keys[b, 2] * block_res
-    for lz in range(block_res):
+    for lz in range(lz0, lz0 + n):
         pz = (oz + lz) * voxel_size
         if pz < layer_lo or pz > layer_hi:
             continue
-        for ly in range(block_res):
+        for ly in range(ly0, ly0 + n):
             py = (oy + ly) * voxel_size
-            for lx in range(block_res):
+            for lx in range(lx0, lx0 + n):
                 idx = base + (lz * block_res + ly) * block_res + lx
                 if mode == IN_FRONT and state[idx] != UNKNOWN:
                     continue  # already seen, in front of every surface: skip before transforming
@@ -602,20 +712,26 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, factors, normals, blo
                 xc = rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz + trans[0]
                 yc = rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz + trans[1]
                 zc = rot[2, 0] * px + rot[2, 1] * py + rot[2, 2] * pz + trans[2]
-                # Depth bounds over the block's footprint decide many voxels without projecting:
+                # Depth bounds over the footprint decide many voxels without projecting:
                 # behind every surface (untouched), or in front of all of them and already seen.
                 if zc > far_limit or (zc < near_limit and state[idx] != UNKNOWN):
                     continue
                 u, v, ok = project(kind, params, xc, yc, zc, half_voxel)
                 if not ok:
                     continue
+                if mode == IN_FRONT or zc < clear_limit:
+                    # In front of every surface around by more than trunc_pos (h > trunc_pos
+                    # wherever a ray returned): only whether some ray around it returned matters.
+                    status = association_status(kind, params, depth2d, u, v, xc, zc)
+                    if (status == MEASURED or (status == FAR_ONLY and zc <= free_range)) and state[idx] == UNKNOWN:
+                        state[idx] = SEEN_FREE
+                    continue
                 status, zhat, zeta2 = associate(kind, params, depth2d, u, v, xc, zc, noise_coeff, depth_jump)
                 if status == NO_MEASUREMENT:
                     continue
-                if status == FAR_ONLY or mode == IN_FRONT:
-                    # In front of a ray that saw nothing within range, or of every surface
-                    # around (IN_FRONT blocks): seen free.
-                    if (status == MEASURED or zc <= free_range) and state[idx] == UNKNOWN:
+                if status == FAR_ONLY:
+                    # In front of a ray that saw nothing within range: seen free.
+                    if zc <= free_range and state[idx] == UNKNOWN:
                         state[idx] = SEEN_FREE
                     continue
                 hk = zhat - zc
