@@ -37,7 +37,7 @@ def test_every_configured_kind_is_registered():
     ({"frontier_planner": {"min_cluster": 0}}, "frontier_planner.min_cluster must be >= 1, got 0"),
     ({"frontier_planner": {"reach": -1.0}}, "frontier_planner.reach must be > 0"),
     ({"frontier_planner": {"escape_nodes": -1}}, "frontier_planner.escape_nodes must be >= 0"),
-    ({"frontier_planner": {"min_reveal": -0.5}}, "frontier_planner.min_reveal must be >= 0"),
+    ({"frontier": {"min_reveal": -0.5}}, "frontier.min_reveal must be >= 0"),
     ({"nbv_planner": {"degressive_coeff": -0.1}}, "nbv_planner.degressive_coeff must be >= 0"),
     ({"nbv_planner": {"initial_iterations": 50, "cutoff_iterations": 10}}, "nbv_planner: need 1 <= initial_iterations"),
     ({"nbv_planner": {"gain_stride": 0}}, "nbv_planner.gain_stride must be >= 1"),

@@ -306,7 +306,7 @@ def test_the_run_ends_when_the_robot_stands_still_with_no_cluster_reachable():
     from volexplore.config import config_from_dict
 
     agent, T, turn = _agent_with_no_reachable_cluster(standstill_steps=3)
-    assert agent.config.frontier.unreachable_steps is None  # the library's default: off
+    assert agent.config.frontier.unreachable_steps == 300  # the 2D default, beyond this test's steps
     # The robot moves on each step (a new position each time): the tree's steps go on.
     moving = [agent.next_motion(pose_from_xyz_yaw(0.1 * k, 0.0, 0.5, 0.0)).primitive for k in range(6)]
     assert moving == [turn] * 6
@@ -327,13 +327,30 @@ def test_the_run_ends_when_the_robot_stands_still_with_no_cluster_reachable():
     assert config_from_dict({}).frontier.standstill_steps == 100  # the library's default
 
 
+def test_the_small_cluster_tier_and_the_unreachable_stop_are_the_2d_global_layers_defaults():
+    """``frontier.min_reveal`` 1 m^2 and ``frontier.unreachable_steps`` 300 in 2D (ROS map 2
+    seed 1 drove to its budget without them), off in 3D; the ``frontier`` baseline keeps
+    Yamauchi's tiers (no small clusters) in both modes."""
+    from volexplore.config import config_from_dict, mode_default
+    from volexplore.planners import build_planner
+
+    goals, _ = _wedge_layer()
+    assert goals.min_reveal == 1.0
+    assert mode_default(Config().frontier.unreachable_steps, "frontier.unreachable_steps", True) == 300
+    assert mode_default(Config().frontier.min_reveal, "frontier.min_reveal", False) == 0.0
+    assert mode_default(Config().frontier.unreachable_steps, "frontier.unreachable_steps", False) is None
+    baseline = build_planner(config_from_dict({"planner": {"kind": "frontier"}}).for_mode(planar=True),
+                             goals.predictor, goals.primitives, planar=True)
+    assert baseline.min_reveal == 0.0
+
+
 def test_a_small_cluster_is_a_goal_only_where_its_look_around_reveals_enough():
-    """``frontier_planner.min_reveal``: once no cluster of ``min_cluster`` voxels is left, a
+    """``frontier.min_reveal``: once no cluster of ``min_cluster`` voxels is left, a
     smaller one is a goal where the look-around on arrival would reveal ``min_reveal`` m^2
     of unseen space (Intel seed 2 left the south-east room unexplored: the door, seen only
     at a grazing angle, left a cluster of 9 voxels).  The wedge's cluster, made "small" by a
     large ``min_cluster``, reveals the unseen space beyond it: it is a goal at 1 m^2, and none
-    (the run is over) at 0 (the default) or above what it reveals.  The area is the
+    (the run is over) at 0 (never) or above what it reveals.  The area is the
     volumetric gain of the best heading, checked against a count by hand of the unseen
     lattice voxels in that heading's field of view (nothing occludes in the wedge)."""
     import math
@@ -342,13 +359,14 @@ def test_a_small_cluster_is_a_goal_only_where_its_look_around_reveals_enough():
     from volexplore.frontier import Replan
 
     def layer(min_reveal):
-        return _wedge_layer(config_from_dict({"frontier_planner": {"min_cluster": 10_000, "min_reveal": min_reveal}}))
+        return _wedge_layer(config_from_dict({"frontier_planner": {"min_cluster": 10_000},
+                                              "frontier": {"min_reveal": min_reveal}}))
 
     goals, facing_away = layer(1.0)
     plan = goals.plan(facing_away)
     assert plan.first_step is not None and plan.stop_reason == ""
     assert len(goals.goal.target) > 0 and goals.goal.target[:, 0].max() > 1.5  # the wedge's far edge
-    for off in (0.0, 1e4):  # the default (never), and above what it reveals
+    for off in (0.0, 1e4):  # never (3D's default), and above what it reveals
         goals, facing_away = layer(off)
         assert goals.plan(facing_away).stop_reason == "no frontier cluster left", off
 

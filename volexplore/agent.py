@@ -161,7 +161,7 @@ class Agent:
         # No cluster reachable now: the tree's step, for as long as the map still grows, or
         # (the map not growing) for as long as the robot still moves.
         self._unreachable_for = self._unreachable_for + 1 if stalled else 0
-        limit = self.config.frontier.unreachable_steps
+        limit = mode_default(self.config.frontier.unreachable_steps, "frontier.unreachable_steps", self.planar)
         if limit is not None and self._unreachable_for >= limit:
             return Decision(None, plan, stop_reason=f"no reachable frontier cluster left, and the map did not "
                                                     f"grow in {limit} steps")

@@ -87,6 +87,17 @@ MODE_DEFAULTS = {
     # against 99.53 %.  2D keeps 10: its clusters are cells along a line, not over a surface
     # (100 not measured there; README, "Global exploration").
     "frontier_planner.min_cluster": {"2d": 10, "3d": 100},
+    # 2D: once no cluster of min_cluster voxels is reachable, the global layer heads for a
+    # smaller one where its look-around would reveal 1 m^2 (the mouth of a corridor, a door
+    # seen at a grazing angle), and the run ends after 300 steps in a row with clusters left
+    # but none reachable and the map not growing (clusters at the edge of a map file, where
+    # no one can see).  Together: ROS map 2 seeds 0-2 end by themselves at 95.7, 96.3 and
+    # 96.7 % (seed 1 drove to its 3327-step budget, 99.4 %), and
+    # Intel seeds 0-6 96.8 ± 0.6 % (5 of 7 ending by themselves, 97.0 % before);
+    # each alone did not end ROS map 2 seed 1, or cost Intel up to 2 points (README, "Global
+    # exploration").  3D keeps both off (not measured there).
+    "frontier.min_reveal": {"2d": 1.0, "3d": 0.0},
+    "frontier.unreachable_steps": {"2d": 300, "3d": None},
 }
 
 
@@ -242,9 +253,16 @@ class FrontierConfig:
     enabled: bool = True  #: the global layer on; off: the paper's planner alone (``volexplore reproduce``)
     stall_steps: int = 10  #: the robot is stalled when over this many steps ...
     stall_gain: float = 0.002  #: ... the seen cells grew by less than this fraction
+    #: once no cluster of ``frontier_planner.min_cluster`` voxels is reachable, a smaller one is
+    #: a goal where the look-around on arrival would reveal this much unseen space (m^2 in 2D,
+    #: m^3 in 3D; the volumetric gain of its best heading, ray cast through the map); 0: never;
+    #: default: 1.0 (2D), 0 (3D), see MODE_DEFAULTS (with the nearest cluster as the goal, 1 m^2
+    #: took Intel seed 2 from 91.9 to 96.1 %, and seed 7 from 97.0 to 73.5 %, README)
+    min_reveal: float | None = None
     #: the run ends when, for this many steps in a row, clusters are left but none is reachable
-    #: and the map is not growing; None: off (the default: on Intel seeds 0-4, 50 steps ended
-    #: every run early, one at 38.4 %: the clusters it called unreachable were not)
+    #: and the map is not growing; default: 300 (2D, with ``min_reveal``), off (3D), see
+    #: MODE_DEFAULTS; a number above the step budget (in TOML): off (at 50 steps, without
+    #: ``min_reveal``, Intel seeds 0-4 all ended early, one at 38.4 %)
     unreachable_steps: int | None = None
     #: the run ends when, for this many steps in a row, clusters are left but none is
     #: reachable, the map is not growing and the robot stands where it stood (the tree's steps
@@ -285,6 +303,8 @@ class FrontierConfig:
             raise ConfigError(f"frontier.stall_steps must be >= 1, got {self.stall_steps}")
         if not self.stall_gain >= 0:
             raise ConfigError(f"frontier.stall_gain must be >= 0, got {self.stall_gain!r}")
+        if self.min_reveal is not None and not self.min_reveal >= 0:
+            raise ConfigError(f"frontier.min_reveal must be >= 0, got {self.min_reveal!r}")
         if self.unreachable_steps is not None and self.unreachable_steps < 1:
             raise ConfigError(f"frontier.unreachable_steps must be >= 1, got {self.unreachable_steps}")
         if self.standstill_steps is not None and self.standstill_steps < 1:
@@ -343,11 +363,6 @@ class FrontierPlannerConfig:
 
     cell: float | None = None  #: wavefront cell size, m; default: 0.1 (2D), 0.2 (3D)
     min_cluster: int | None = None  #: frontier voxels a cluster needs to be a goal; default: 10 (2D), 100 (3D)
-    #: a smaller cluster is a goal, once no larger one is reachable, where the look-around on
-    #: arrival would reveal this much unseen space (m^2 in 2D, m^3 in 3D; the volumetric gain
-    #: of its best heading, ray cast through the map); 0: never (the default: at 1 m^2 it took
-    #: Intel seed 2 from 91.9 to 96.1 %, and seed 7 from 97.0 to 73.5 %, README)
-    min_reveal: float = 0.0
     reach: float = 0.5  #: known-free cells within this distance (per axis) of a cluster's voxels are its goal, m
     horizon: int = 3  #: depth of the primitive tree the robot drives by towards the goal
     max_tries: int = 3  #: a cluster is dropped after this many tries (arrived and looked around, or stuck)
@@ -363,9 +378,8 @@ class FrontierPlannerConfig:
     escape_nodes: int = 2000
 
     def __post_init__(self) -> None:
-        for name in ("escape_nodes", "min_reveal"):
-            if not getattr(self, name) >= 0:
-                raise ConfigError(f"frontier_planner.{name} must be >= 0, got {getattr(self, name)!r}")
+        if not self.escape_nodes >= 0:
+            raise ConfigError(f"frontier_planner.escape_nodes must be >= 0, got {self.escape_nodes!r}")
         for name in ("cell", "reach"):
             if getattr(self, name) is not None and not getattr(self, name) > 0:
                 raise ConfigError(f"frontier_planner.{name} must be > 0, got {getattr(self, name)!r}")

@@ -379,7 +379,8 @@ class FrontierPlanner:
     that cannot move, are a try at the whole cluster.  Tries are counted per wavefront cell of a cluster's
     voxels; voxels whose cells have had ``max_tries`` tries are given up on, and a cluster
     with fewer than ``min_cluster`` voxels left is no candidate, unless no larger one is
-    reachable and the look-around at its nearest viewpoint would reveal ``min_reveal`` of
+    reachable and the look-around at its nearest viewpoint would reveal ``min_reveal`` (the
+    global layer's ``frontier.min_reveal``; 0, never, for the baseline) of
     unseen space (m^2 in 2D, m^3 in 3D, :meth:`_reveals`: a door seen only at a grazing
     angle leaves a few frontier voxels in front of a whole room).  With ``ray_cast_viewpoints``
     (the global layer's ``frontier.ray_cast_viewpoints``) a goal cell must also see
@@ -405,7 +406,8 @@ class FrontierPlanner:
     uses_global_goals = False
 
     def __init__(self, config: FrontierPlannerConfig, tree: PrimitiveTree, max_nodes: int,
-                 order: str = "nearest", ray_cast_viewpoints: bool = False, range_viewpoints: bool = False) -> None:
+                 order: str = "nearest", ray_cast_viewpoints: bool = False, range_viewpoints: bool = False,
+                 min_reveal: float = 0.0) -> None:
         self.config = config
         #: "nearest": the nearest cluster first (Yamauchi); "tour": the first of the shortest
         #: open tour through all clusters (:meth:`_tour`, after FUEL)
@@ -416,6 +418,9 @@ class FrontierPlanner:
         #: the last tier: clusters whose footprint holds no reachable cell, from the reachable
         #: cells within the sensor's range that see them (:meth:`_seeing_in_range`)
         self.range_viewpoints = range_viewpoints
+        #: once no cluster of ``min_cluster`` voxels is reachable, a smaller one is a goal where
+        #: its look-around would reveal this much unseen space (:meth:`_reveals`); 0: never
+        self.min_reveal = float(min_reveal)
         #: frontier voxels a cluster needs to be a goal
         self.min_cluster = int(mode_default(config.min_cluster, "frontier_planner.min_cluster", tree.planar))
         self.tree = tree
@@ -497,7 +502,7 @@ class FrontierPlanner:
         cells = self.grid.cells(frontiers)
         self.goal = GoalView(frontiers, labels, np.zeros((0, 3)), np.zeros((0, 3)))
         if not self._candidates(frontiers, cells, labels) \
-                and not (c.min_reveal > 0 and self._candidates(frontiers, cells, labels, True)):
+                and not (self.min_reveal > 0 and self._candidates(frontiers, cells, labels, True)):
             return self._stop(root, "no frontier cluster left", t_start)
         cell = self.grid.cells(root[:3, 3])[0]
         self._recent.append(root.copy())
@@ -540,7 +545,7 @@ class FrontierPlanner:
         # then the large ones with no reachable cell in their footprint, from the reachable
         # cells within the sensor's range that see them (:meth:`_seeing_in_range`), once no
         # way is closed (reopened first: a visit from afar tries the whole cluster).
-        tiers = ("footprint", "small") if self.config.min_reveal > 0 else ("footprint",)
+        tiers = ("footprint", "small") if self.min_reveal > 0 else ("footprint",)
         for tier in tiers if self._closed.any() or not self.range_viewpoints else tiers + ("range",):
             while candidates := self._candidates(frontiers, cells, labels, small=tier == "small", far=tier == "range"):
                 step, tried = self._visit_nearest(candidates, here, tier)
@@ -607,7 +612,7 @@ class FrontierPlanner:
                 ranked.append((d, len(mine), mask, goal))
         ranked.sort(key=lambda r: (r[0], -r[1]))
         if tier == "small":
-            ranked = (r for r in ranked if self._reveals(r[3], r[0], here) >= self.config.min_reveal)
+            ranked = (r for r in ranked if self._reveals(r[3], r[0], here) >= self.min_reveal)
         elif tier == "footprint" and self.order == "tour":
             ranked = self._tour(ranked, here)
         for d, size, mask, goal in ranked:
@@ -1102,4 +1107,5 @@ def build_global_goals(config: Config, predictor: MeasurementPredictor, primitiv
                            ray_cast_viewpoints=mode_default(config.frontier.ray_cast_viewpoints,
                                                             "frontier.ray_cast_viewpoints", planar),
                            range_viewpoints=mode_default(config.frontier.range_viewpoints,
-                                                         "frontier.range_viewpoints", planar))
+                                                         "frontier.range_viewpoints", planar),
+                           min_reveal=mode_default(config.frontier.min_reveal, "frontier.min_reveal", planar))
