@@ -93,7 +93,7 @@ MODE_DEFAULTS = {
     # but none reachable and the map not growing (clusters at the edge of a map file, where
     # no one can see).  Together: ROS map 2 seeds 0-2 end by themselves at 95.7, 96.3 and
     # 96.7 % (seed 1 drove to its 3327-step budget, 99.4 %), and
-    # Intel seeds 0-6 96.8 ± 0.6 % (5 of 7 ending by themselves, 97.0 % before);
+    # Intel seeds 0-9 96.7 ± 0.5 % (8 of 10 ending by themselves, 97.0 % before);
     # each alone did not end ROS map 2 seed 1, or cost Intel up to 2 points (README, "Global
     # exploration").  3D keeps both off (not measured there).
     "frontier.min_reveal": {"2d": 1.0, "3d": 0.0},
