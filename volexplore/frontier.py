@@ -472,7 +472,6 @@ class FrontierPlanner:
     def plan(self, T_world_body: np.ndarray) -> Plan:
         """The next step from ``T_world_body`` (world from body) towards the nearest
         reachable frontier cluster, a look-around turn, or none (no cluster left)."""
-        c = self.config
         t_start = time.perf_counter()
         root = np.asarray(T_world_body, dtype=np.float64)
         self.predictor.refresh()

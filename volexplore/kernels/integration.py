@@ -632,15 +632,14 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, factors, normals, til
     base = flat_base[b]
     mode = block_mode[b]
     if mode == ALL_FREE:
-        for i in range(base, base + block_res * block_res * block_res):
-            if state[i] == UNKNOWN:
-                state[i] = SEEN_FREE
+        _mark_seen_free(state, base, base + block_res * block_res * block_res)
         return
     far_limit = block_depth[b, 1] + block_depth[b, 2]
     near_limit = block_depth[b, 0] - trunc_pos
+    block_bounds = (mode, far_limit, near_limit, near_limit - CLEAR_MARGIN)
     if kind != PINHOLE or block_res % 2 == 1:
-        _integrate_part(b, 0, 0, 0, block_res, (mode, far_limit, near_limit, near_limit - CLEAR_MARGIN), kind, params,
-                        rot, trans, depth2d, factors, normals, blocks, buffers, model, layer_lo, layer_hi, free_range)
+        _integrate_part(b, 0, 0, 0, block_res, block_bounds, kind, params, rot, trans, depth2d, factors, normals,
+                        blocks, buffers, model, layer_lo, layer_hi, free_range)
         return
     h, w = depth2d.shape
     half = block_res // 2
@@ -653,7 +652,7 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, factors, normals, til
             kind, params, rot, trans, (keys[b, 0] * block_res + lx0 - 0.5) * voxel_size,
             (keys[b, 1] * block_res + ly0 - 0.5) * voxel_size, (keys[b, 2] * block_res + lz0 - 0.5) * voxel_size,
             side, side, side, w, h)
-        bounds = (mode, far_limit, near_limit, near_limit - CLEAR_MARGIN)
+        bounds = block_bounds
         if not behind:
             if zmax <= 0.0 or c0 > c1 or r0 > r1:
                 continue  # no voxel of it projects into the image
@@ -669,16 +668,22 @@ def _integrate_block(b, kind, params, rot, trans, depth2d, factors, normals, til
                     if inside and valid and unbounded:  # every voxel of it is seen free
                         for lz in range(lz0, lz0 + half):
                             for ly in range(ly0, ly0 + half):
-                                row = base + (lz * block_res + ly) * block_res
-                                for i in range(row + lx0, row + lx0 + half):
-                                    if state[i] == UNKNOWN:
-                                        state[i] = SEEN_FREE
+                                row = base + (lz * block_res + ly) * block_res + lx0
+                                _mark_seen_free(state, row, row + half)
                         continue
                     bounds = (IN_FRONT, min(far_limit, part_far), clear, clear)
                 else:
                     bounds = (mode, min(far_limit, part_far), clear, clear)
         _integrate_part(b, lx0, ly0, lz0, half, bounds, kind, params, rot, trans, depth2d, factors, normals, blocks,
                         buffers, model, layer_lo, layer_hi, free_range)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _mark_seen_free(state, start, stop):
+    """Mark the unknown voxels of flat range ``[start, stop)`` seen free."""
+    for i in range(start, stop):
+        if state[i] == UNKNOWN:
+            state[i] = SEEN_FREE
 
 
 @njit(cache=True, error_model="numpy")
