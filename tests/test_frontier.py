@@ -514,21 +514,29 @@ def _walled_layer(tsdf, **frontier):
     no tree (the wavefront over the known-free cell centres): (config, predictor, primitives,
     global layer, replan)."""
     from volexplore.config import config_from_dict
+
+    config = config_from_dict({"frontier": {"ray_cast_viewpoints": True, **frontier}})
+    return (config, *_layer(tsdf, config, (-0.3, 0.0)))
+
+
+def _layer(tsdf, config, xy):
+    """The global layer of ``config`` over the 2D map ``tsdf`` (a 16-ray row sensor, bounds
+    +-3 m) and one replan of it from ``xy`` facing +x with no tree (the wavefront over the
+    known-free cell centres): (predictor, primitives, global layer, replan)."""
     from volexplore.frontier import Replan
 
     bounds = (np.array([-3.0, -3.0, 0.0]), np.array([3.0, 3.0, 1.0]))
-    config = config_from_dict({"frontier": {"ray_cast_viewpoints": True, **frontier}})
     pred = MeasurementPredictor(tsdf, vx.RowSensor(16, 58.0, 0.1, 4.5), sigma0=1.0, bounds=bounds)
     prims = differential_drive_primitives([0.0, 0.5], [-0.8, 0.0, 0.8], 1.0)
     goals = build_global_goals(config, pred, prims, planar=True)
-    robot = pose_from_xyz_yaw(-0.3, 0.0, 0.5, 0.0)
+    robot = pose_from_xyz_yaw(*xy, 0.5, 0.0)
     free = goals.grid.free_centres(robot)
     start = np.zeros(goals.grid.shape, dtype=bool)
     cell = goals.grid.cells(robot[:3, 3])[0]
     start[tuple(cell)] = True
     here = Replan(robot, robot[None], np.array([-1]), np.array([-1]), free, free, wavefront(free, start), cell,
                   start, start, 0.0)
-    return config, pred, prims, goals, here
+    return pred, prims, goals, here
 
 
 def test_a_viewpoint_sees_the_voxels_in_range_and_view_that_no_surface_hides():
@@ -630,6 +638,75 @@ def test_a_cluster_seen_only_from_where_the_robot_cannot_reach_keeps_its_reachab
     assert goal is not None and np.array_equal(goal, reachable)
     plan, tried = goals._visit_nearest([(cells, voxels)], here)
     assert tried and goals.given_up == [] and goals.tries[tuple(cells.T)].max() == 1  # headed for (no tree: a try)
+
+
+def _room_with_a_door():
+    """A seen-free room, x and y in [-1, 1] m (2D, 5 cm voxels), walled round (TSDF voxels behind
+    a surface, one voxel thick at +-1.05 m) but for a door 0.3 m wide at x 0.5-0.8 m in its +y
+    wall, unseen space beyond: the door's unseen voxels are a cluster of 7 (under
+    ``min_cluster``).  The global layer over it, and one replan from (-0.6, -0.6) m facing +x
+    (the wavefront over the known-free cell centres)."""
+    from volexplore.config import config_from_dict
+
+    vs = 0.05
+    tsdf = vx.GaussianTSDF(vs, trunc_pos=0.3, slice_height=0.5)
+    ii, jj = np.meshgrid(np.arange(-20, 21), np.arange(-20, 21), indexing="ij")
+    tsdf.mark_free(np.stack([ii.ravel() * vs, jj.ravel() * vs, np.full(ii.size, 0.5)], axis=1), 0.01)
+    ring = [(i, j) for i in range(-21, 22) for j in range(-21, 22) if max(abs(i), abs(j)) == 21
+            and not (j == 21 and 10 <= i <= 16)]
+    wall = np.array([[i * vs, j * vs, 0.5] for i, j in ring])
+    tsdf.mark_free(wall, 0.01)  # allocates the wall's blocks
+    flat, _ = tsdf._flat_indices(np.round(wall / vs).astype(np.int64))
+    mean, precision, state = tsdf._buffers()
+    mean[flat], precision[flat], state[flat] = -0.01, 1e4, vx.VoxelState.TSDF
+    _, _, goals, here = _layer(tsdf, config_from_dict({}), (-0.6, -0.6))
+    return tsdf, goals, here
+
+
+def test_a_small_clusters_viewpoints_are_the_reachable_cells_nearest_it():
+    """The small-cluster tier weighs a cluster's reveal, and looks around, at the reachable
+    cells of its sight footprint nearest its voxels (within a cell of the least distance),
+    not at the first the drive enters (ROS map 2, seed 1: a strip's mouth revealed 0.69 m^2
+    from its footprint's first cell at the wall's corner and 3.65 m^2 from those in front of
+    it, so the strip was never visited).  The door of a walled room: its cells by hand (a
+    brute-force distance), the look-around there reveals more than at the footprint's first
+    cell, and with ``min_reveal`` between the two the door is the goal, its viewpoints those
+    cells; above both, no cluster is left."""
+    from scipy.spatial import cKDTree
+
+    from volexplore.frontier import cluster_frontiers
+
+    tsdf, goals, here = _room_with_a_door()
+    frontiers = tsdf.frontiers(goals.predictor.lo, goals.predictor.hi)
+    labels = cluster_frontiers(frontiers, tsdf.voxel_size)
+    cells = goals.grid.cells(frontiers)
+    assert goals._candidates(frontiers, cells, labels) == []  # nothing of min_cluster voxels
+    (mine, voxels), = goals._candidates(frontiers, cells, labels, small=True)
+    assert len(voxels) == 7 and np.allclose(voxels[:, 1], 1.05) and np.ptp(voxels[:, 0]) == pytest.approx(0.3)
+    mask = np.zeros(goals.grid.shape, dtype=bool)
+    mask[tuple(mine.T)] = True
+    footprint = goals.grid.within(mask, goals._sight, mine) & here.free
+    box = goals.grid.box(mine, goals._sight, footprint.shape)
+    chosen = goals._nearest_viewpoints(footprint, voxels, here, box)
+    # By hand: the reachable footprint cells within a cell of the least distance to the voxels.
+    idx = np.argwhere(footprint & np.isfinite(here.from_robot))
+    gap = np.linalg.norm(goals.grid.centres(idx)[:, None, :2] - voxels[None, :, :2], axis=2).min(axis=1)
+    expected = np.zeros_like(footprint)
+    expected[tuple(idx[gap <= gap.min() + goals.grid.cell].T)] = True
+    assert chosen.any() and np.array_equal(chosen, expected)
+    assert cKDTree(voxels[:, :2]).query(goals.grid.centres(np.argwhere(chosen))[:, :2])[0].max() < 0.45
+    # The reveals: at the first cell the drive reaches of the footprint and of the chosen cells.
+    d_first = here.from_robot[footprint].min()
+    d_near = here.from_robot[chosen].min()
+    first, near = goals._reveals(footprint, d_first, here), goals._reveals(chosen, d_near, here)
+    assert near > 1.2 * first, (near, first)  # 2.19 and 1.68 m^2
+    goals.min_reveal = 0.5 * (first + near)
+    plan = goals.plan(here.root)
+    assert plan.first_step is not None and plan.stop_reason == ""
+    vp = goals.grid.cells(goals.goal.viewpoints)
+    assert np.array_equal(np.unique(vp, axis=0), np.argwhere(chosen))
+    goals.min_reveal = 1.01 * near
+    assert goals.plan(here.root).stop_reason == "no frontier cluster left"
 
 
 def test_a_cluster_with_no_reachable_cell_in_its_footprint_is_visited_from_within_the_sensors_range():

@@ -379,7 +379,8 @@ class FrontierPlanner:
     that cannot move, are a try at the whole cluster.  Tries are counted per wavefront cell of a cluster's
     voxels; voxels whose cells have had ``max_tries`` tries are given up on, and a cluster
     with fewer than ``min_cluster`` voxels left is no candidate, unless no larger one is
-    reachable and the look-around at its nearest viewpoint would reveal ``min_reveal`` (the
+    reachable and the look-around at its nearest viewpoint (of its footprint's reachable cells,
+    those nearest its voxels: :meth:`_nearest_viewpoints`) would reveal ``min_reveal`` (the
     global layer's ``frontier.min_reveal``; 0, never, for the baseline) of
     unseen space (m^2 in 2D, m^3 in 3D, :meth:`_reveals`: a door seen only at a grazing
     angle leaves a few frontier voxels in front of a whole room).  With ``ray_cast_viewpoints``
@@ -576,7 +577,8 @@ class FrontierPlanner:
 
         ``tier``: ``"footprint"``, clusters of ``min_cluster`` voxels, their goal the cells
         of their sight footprint (:meth:`WavefrontGrid.sight`); ``"small"``, clusters of
-        fewer voxels, each one only where its look-around would reveal ``min_reveal``
+        fewer voxels, their goal the reachable cells of that footprint nearest their voxels
+        (:meth:`_nearest_viewpoints`), each one only where its look-around would reveal ``min_reveal``
         (:meth:`_reveals`, evaluated nearest first as the visits need them); ``"range"``,
         clusters of ``min_cluster`` voxels whose footprint has no cell the robot can reach,
         their goal the reachable cells within the sensor's range that see them
@@ -600,6 +602,8 @@ class FrontierPlanner:
                 if goal is None:
                     continue  # no reachable cell sees it now: left for later (the map grows)
                 box = (slice(None),) * 3
+            elif tier == "small" and goal[box].any():
+                goal = self._nearest_viewpoints(goal, voxels, here, box)  # where its reveal is weighed
             elif self.ray_cast_viewpoints and tier == "footprint" and goal[box].any():  # (small: their own ray cast)
                 goal = self._seeing(goal, voxels, here, box)
                 if goal is None:  # no known-free cell sees it: given up on at once
@@ -881,10 +885,29 @@ class FrontierPlanner:
             origins[:, 2] = here.root[2, 3]
         return self.predictor.visible_targets(origins, targets)
 
+    def _nearest_viewpoints(self, goal: np.ndarray, voxels: np.ndarray, here: Replan,
+                            box: tuple[slice, ...]) -> np.ndarray:
+        """The reachable cells of ``goal`` (a small cluster's sight footprint, known free; in
+        ``box``) nearest the cluster's voxels (centres ``voxels``; horizontally in 2D): within
+        one cell of the least distance.  A small cluster is the mouth of a corridor or a door
+        seen at a grazing angle, and the look-around that reveals what lies behind it stands
+        in front of it, not where the drive first enters its footprint (ROS map 2's strip
+        mouth: 0.69 m^2 from the footprint's first cell at the wall's corner, 3.65 m^2 from
+        the nearest, 0.2 m from its voxels).  Empty where none is reachable."""
+        idx = np.argwhere(goal[box]) + [b.start or 0 for b in box]
+        idx = idx[np.isfinite(here.from_robot[tuple(idx.T)])]
+        out = np.zeros(goal.shape, dtype=bool)
+        if len(idx):
+            dims = slice(0, 2) if self.grid.planar else slice(0, 3)
+            h, _ = cKDTree(voxels[:, dims]).query(self.grid.centres(idx)[:, dims])
+            near = idx[h <= h.min() + self.grid.cell]
+            out[tuple(near.T)] = True
+        return out
+
     def _reveals(self, goal: np.ndarray, d: float, here: Replan) -> float:
         """The unseen area (2D, m^2) or volume (3D, m^3) that the look-around on arrival at
-        the cluster with viewpoint cells ``goal`` (the first the drive reaches, ``d`` cells
-        from the robot) would reveal: the volumetric gain (:meth:`MeasurementPredictor.
+        the cluster with viewpoint cells ``goal`` (:meth:`_nearest_viewpoints`; at the first
+        the drive reaches, ``d`` cells from the robot) would reveal: the volumetric gain (:meth:`MeasurementPredictor.
         visible_unknown`, ray cast through the map, on the lattice of the wavefront's cells)
         of its best heading, the body level at the cell's centre (2D: at the robot's height)."""
         centre = self.grid.centres(here.entry(goal, d)[None])[0]
