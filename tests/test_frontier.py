@@ -98,9 +98,12 @@ def test_the_kept_answers_of_the_global_layer_are_those_of_the_whole_map(scene_n
     """``WavefrontGrid.free_centres`` keeps its answers and asks again only the cells near the
     blocks changed since (``GaussianTSDF.changed_blocks``) and near the robot's old and new
     positions, and ``GaussianTSDF.frontiers`` scans again only the changed blocks and their
-    neighbours: at every step of a 3D and a 2D exploration, the same cells as a new grid that
-    asks every cell, and the same frontier voxels as a scan of the whole map; the grid asks
-    far fewer cells."""
+    neighbours, and ``FrontierPlanner._reveals`` (the small-cluster tier's look-around gains)
+    asks again only the cells within the sensor's range of the changed blocks: at every step
+    of a 3D and a 2D exploration, the same cells as a new grid that asks every cell, the same
+    frontier voxels as a scan of the whole map, and the same gains as asking each cell anew
+    (a fixed sample of cells); the grid asks far fewer cells, and in 2D the gains are asked
+    again for fewer cells than the sample holds."""
     from volexplore.config import config_from_dict
     from volexplore.explorer import Explorer
     from volexplore.frontier import WavefrontGrid
@@ -108,9 +111,12 @@ def test_the_kept_answers_of_the_global_layer_are_those_of_the_whole_map(scene_n
 
     config = config_from_dict({"explore": {"max_steps": steps}})
     explorer = Explorer(World(vx.Scene.load(scene_name), 0), config)
-    grid = explorer.agent.global_goals.grid
-    asked = []
+    goals = explorer.agent.global_goals
+    grid = goals.grid
+    asked, regained = [], []
     real = grid.predictor.known_free
+    sample = np.random.default_rng(0).integers(0, grid.shape, size=(24 if grid.planar else 6, 3))
+    gain = goals.look_around_gain
 
     def on_step(rec, plan, depth):
         grid.predictor.refresh()
@@ -123,11 +129,18 @@ def test_the_kept_answers_of_the_global_layer_are_those_of_the_whole_map(scene_n
         checked.append(int(fresh.sum()))
         tsdf, lo, hi = grid.predictor.tsdf, grid.predictor.lo, grid.predictor.hi
         assert np.array_equal(tsdf.frontiers(lo, hi), tsdf.frontiers(lo, hi, rescan=True)), rec.step
+        z = rec.T_world_body[2, 3]
+        goals.look_around_gain = lambda cells, z: (regained.append(len(cells)), gain(cells, z))[1]
+        kept_gains = goals._reveals(sample, z)
+        del goals.look_around_gain
+        assert np.array_equal(kept_gains, gain(sample, z)), rec.step
 
     checked = []
     explorer.run(on_step)
     assert len(checked) == steps + 1 and checked[-1] > checked[0] > 0  # the free cells grew
     assert np.median(asked[1:]) < 0.5 * np.prod(grid.shape)
+    if grid.planar:  # (the furnished rooms lie within the sensor's range of every change)
+        assert sum(regained) < 0.9 * len(sample) * (steps + 1)
 
 
 def test_a_change_in_the_next_block_reaches_a_cells_answer():
@@ -378,7 +391,7 @@ def test_a_small_cluster_is_a_goal_only_where_its_look_around_reveals_enough():
     from_robot = np.where(goal, 0.0, np.inf)
     here = Replan(facing_away, facing_away[None], np.array([-1]), np.array([-1]), goal, goal, from_robot, cell,
                   goal, goal, 0.0)
-    revealed = goals._reveals(goal, 0.0, here)
+    revealed = goals._reveals(cell[None], 0.5)[0]
     sensor = goals.predictor.sensor
     vs = goals.predictor.tsdf.voxel_size
     centre = goals.grid.centres(cell[None])[0]
@@ -663,15 +676,17 @@ def _room_with_a_door():
     return tsdf, goals, here
 
 
-def test_a_small_clusters_viewpoints_are_the_reachable_cells_nearest_it():
-    """The small-cluster tier weighs a cluster's reveal, and looks around, at the reachable
-    cells of its sight footprint nearest its voxels (within a cell of the least distance),
-    not at the first the drive enters (ROS map 2, seed 1: a strip's mouth revealed 0.69 m^2
-    from its footprint's first cell at the wall's corner and 3.65 m^2 from those in front of
-    it, so the strip was never visited).  The door of a walled room: its cells by hand (a
-    brute-force distance), the look-around there reveals more than at the footprint's first
-    cell, and with ``min_reveal`` between the two the door is the goal, its viewpoints those
-    cells; above both, no cluster is left."""
+def test_a_small_clusters_viewpoints_are_the_reachable_cells_nearest_it_that_reveal_enough():
+    """The small-cluster tier's viewpoints: the reachable cells of a cluster's sight footprint
+    nearest its voxels (within a cell of the least distance), not the first the drive enters
+    (ROS map 2, seed 1: a strip's mouth revealed 0.69 m^2 from its footprint's first cell at
+    the wall's corner and 3.65 m^2 from those in front of it, so the strip was never
+    visited), and of those only the ones whose look-around reveals ``min_reveal`` (seed 0:
+    0.45 m^2 from the nearest cell the drive entered first, beside a wall's end, 3.6 m^2 from
+    one 0.25 m aside).  The door of a walled room: the nearest cells by hand (a brute-force
+    distance); the first of them on the drive reveals less than others; with ``min_reveal``
+    between, the door is the goal, its viewpoints the cells that reveal enough (with the first
+    cell's reveal alone it would be passed over); above all of them, no cluster is left."""
     from scipy.spatial import cKDTree
 
     from volexplore.frontier import cluster_frontiers
@@ -695,17 +710,18 @@ def test_a_small_clusters_viewpoints_are_the_reachable_cells_nearest_it():
     expected[tuple(idx[gap <= gap.min() + goals.grid.cell].T)] = True
     assert chosen.any() and np.array_equal(chosen, expected)
     assert cKDTree(voxels[:, :2]).query(goals.grid.centres(np.argwhere(chosen))[:, :2])[0].max() < 0.45
-    # The reveals: at the first cell the drive reaches of the footprint and of the chosen cells.
-    d_first = here.from_robot[footprint].min()
-    d_near = here.from_robot[chosen].min()
-    first, near = goals._reveals(footprint, d_first, here), goals._reveals(chosen, d_near, here)
-    assert near > 1.2 * first, (near, first)  # 2.19 and 1.68 m^2
-    goals.min_reveal = 0.5 * (first + near)
+    # The reveals (the best heading's unseen area): at the footprint's first cell on the drive,
+    # at the nearest cells' first on the drive, and at each of the nearest cells.
+    first = goals._reveals(here.entry(footprint, here.from_robot[footprint].min())[None], 0.5)[0]
+    entry = goals._reveals(here.entry(chosen, here.from_robot[chosen].min())[None], 0.5)[0]
+    near = goals._reveals(np.argwhere(chosen), 0.5)
+    assert near.max() > 1.2 * first and near.max() > 1.1 * entry, (first, entry, near)  # 1.68, 2.19, 2.86 m^2
+    goals.min_reveal = 0.5 * (entry + near.max())
     plan = goals.plan(here.root)
     assert plan.first_step is not None and plan.stop_reason == ""
-    vp = goals.grid.cells(goals.goal.viewpoints)
-    assert np.array_equal(np.unique(vp, axis=0), np.argwhere(chosen))
-    goals.min_reveal = 1.01 * near
+    vp = np.unique(goals.grid.cells(goals.goal.viewpoints), axis=0)
+    assert np.array_equal(vp, np.argwhere(chosen)[near >= goals.min_reveal])
+    goals.min_reveal = 1.01 * near.max()
     assert goals.plan(here.root).stop_reason == "no frontier cluster left"
 
 

@@ -91,12 +91,12 @@ MODE_DEFAULTS = {
     # smaller one where its look-around would reveal 1 m^2 (the mouth of a corridor, a door
     # seen at a grazing angle), and the run ends after 300 steps in a row with clusters left
     # but none reachable and the map not growing (clusters at the edge of a map file, where
-    # no one can see).  Together, with the small clusters' viewpoints in front of them: ROS
-    # map 2 seeds 0-2 end by themselves at 96.2, 99.9 and 99.7 % (seed 1 drove to its
-    # 3327-step budget, 99.4 %, without both), and Intel seeds 0-9 96.7 ± 0.6 % (9 of 10
-    # ending by themselves; 97.0 % without both); each alone did not end ROS map 2 seed 1,
-    # or cost Intel up to 2 points (README, "Global exploration").  3D keeps both off (not
-    # measured there).
+    # no one can see).  Together, with a small cluster's viewpoints the nearest cells that
+    # reveal enough: ROS map 2 seeds 0-2 end by themselves at 99.9, 99.9 and 99.4 % (seed 1
+    # drove to its 3327-step budget, 99.4 %, without both), and Intel seeds 0-9 96.7 ± 0.4 %
+    # (9 of 10 ending by themselves; 97.0 % without both); each alone did not end ROS map 2
+    # seed 1, or cost Intel up to 2 points (README, "Global exploration").  3D keeps both
+    # off (not measured there).
     "frontier.min_reveal": {"2d": 1.0, "3d": 0.0},
     "frontier.unreachable_steps": {"2d": 300, "3d": None},
 }

@@ -114,21 +114,32 @@ class WavefrontGrid:
         """The cells whose answer the changed ``blocks`` (M, 3 keys) or the robot's move from
         ``was`` to ``body`` can change: those whose centre lies within the rule's reach and
         two voxels more (a face neighbour, the fast path's blocks, rounding) of them."""
-        vs, res = tsdf.voxel_size, tsdf.block_resolution
+        vs = tsdf.voxel_size
         reach = self.clearance + 0.5 * math.sqrt(3.0) * vs  # the rule's: the radius and half a voxel diagonal
         margin = (2.0 + math.ceil(reach / vs)) * vs
-        ask = np.zeros(self.shape, dtype=bool)
-        boxes = [(blocks * res * vs - margin, (blocks * res + res - 1) * vs + margin)] if len(blocks) else []
+        ask = self.near_blocks(blocks, tsdf, margin)
         for p in (was, body):  # the robot's own ball (exempt), around where it stood and stands
-            boxes.append((p[None] - self.clearance - margin, p[None] + self.clearance + margin))
-        lo_cell = self.predictor.lo
-        for a, b in boxes:
-            first = np.clip(np.floor((a - lo_cell) / self.cell - 0.5).astype(np.int64), 0, self.shape - 1)
-            last = np.clip(np.ceil((b - lo_cell) / self.cell - 0.5).astype(np.int64), 0, self.shape - 1)
-            if self.planar:
-                first[:, 2], last[:, 2] = 0, 0
-            mark_boxes(ask, first, last)
+            self._mark(ask, p[None] - self.clearance - margin, p[None] + self.clearance + margin)
         return ask
+
+    def near_blocks(self, blocks: np.ndarray, tsdf, margin: float) -> np.ndarray:
+        """The cells whose centre lies within ``margin`` (m, along each axis; 2D: in x and y) of
+        a voxel centre of the ``blocks`` (M, 3 keys of ``tsdf``'s blocks)."""
+        vs, res = tsdf.voxel_size, tsdf.block_resolution
+        near = np.zeros(self.shape, dtype=bool)
+        if len(blocks):
+            self._mark(near, blocks * res * vs - margin, (blocks * res + res - 1) * vs + margin)
+        return near
+
+    def _mark(self, mask: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
+        """Set ``mask`` over the cells of the boxes from ``a`` to ``b`` (M, 3 world corners),
+        and a cell more each way (rounding)."""
+        lo_cell = self.predictor.lo
+        first = np.clip(np.floor((a - lo_cell) / self.cell - 0.5).astype(np.int64), 0, self.shape - 1)
+        last = np.clip(np.ceil((b - lo_cell) / self.cell - 0.5).astype(np.int64), 0, self.shape - 1)
+        if self.planar:
+            first[:, 2], last[:, 2] = 0, 0
+        mark_boxes(mask, first, last)
 
     def tree_cells(self, node_poses: np.ndarray, parent: np.ndarray | None = None) -> np.ndarray:
         """The cells of the tree's nodes (admissible poses); given the tree's ``parent``s,
@@ -379,11 +390,12 @@ class FrontierPlanner:
     that cannot move, are a try at the whole cluster.  Tries are counted per wavefront cell of a cluster's
     voxels; voxels whose cells have had ``max_tries`` tries are given up on, and a cluster
     with fewer than ``min_cluster`` voxels left is no candidate, unless no larger one is
-    reachable and the look-around at its nearest viewpoint (of its footprint's reachable cells,
-    those nearest its voxels: :meth:`_nearest_viewpoints`) would reveal ``min_reveal`` (the
+    reachable and the look-around at one of its viewpoints (its footprint's reachable cells
+    nearest its voxels, :meth:`_nearest_viewpoints`) would reveal ``min_reveal`` (the
     global layer's ``frontier.min_reveal``; 0, never, for the baseline) of
     unseen space (m^2 in 2D, m^3 in 3D, :meth:`_reveals`: a door seen only at a grazing
-    angle leaves a few frontier voxels in front of a whole room).  With ``ray_cast_viewpoints``
+    angle leaves a few frontier voxels in front of a whole room); its goal then those of the
+    viewpoints that would (:meth:`_revealing`).  With ``ray_cast_viewpoints``
     (the global layer's ``frontier.ray_cast_viewpoints``) a goal cell must also see
     ``min_cluster`` of the cluster's voxels by a ray cast through the map (FUEL's viewpoint
     test, :meth:`_seeing`; where only cells the robot cannot reach see it, its reachable
@@ -452,6 +464,7 @@ class FrontierPlanner:
         # whether it looks from afar (the try counts in far_tries)
         self._visit: tuple[np.ndarray, str, bool] = (self._target, "", False)
         self._looked = np.zeros(self.grid.shape, dtype=bool)  # the cells of past look-arounds
+        self._revealed: tuple | None = None  # the look-around gains kept (:meth:`_reveals`)
         self.driven = np.zeros(self.grid.shape, dtype=bool)  #: the cells of the robot's own path
         self._closed = np.zeros(self.grid.shape, dtype=bool)  # cells a stalled drive could not enter
         self.reopened = 0  #: times the closed cells were reopened (nothing was reachable without them)
@@ -577,9 +590,9 @@ class FrontierPlanner:
 
         ``tier``: ``"footprint"``, clusters of ``min_cluster`` voxels, their goal the cells
         of their sight footprint (:meth:`WavefrontGrid.sight`); ``"small"``, clusters of
-        fewer voxels, their goal the reachable cells of that footprint nearest their voxels
-        (:meth:`_nearest_viewpoints`), each one only where its look-around would reveal ``min_reveal``
-        (:meth:`_reveals`, evaluated nearest first as the visits need them); ``"range"``,
+        fewer voxels, their goal those of the reachable cells of that footprint nearest their
+        voxels (:meth:`_nearest_viewpoints`) where the look-around would reveal ``min_reveal``
+        (:meth:`_revealing`, evaluated nearest first as the visits need them); ``"range"``,
         clusters of ``min_cluster`` voxels whose footprint has no cell the robot can reach,
         their goal the reachable cells within the sensor's range that see them
         (:meth:`_seeing_in_range`): a visit there is a try at the whole cluster (the
@@ -615,7 +628,7 @@ class FrontierPlanner:
                 ranked.append((d, len(mine), mask, goal))
         ranked.sort(key=lambda r: (r[0], -r[1]))
         if tier == "small":
-            ranked = (r for r in ranked if self._reveals(r[3], r[0], here) >= self.min_reveal)
+            ranked = self._revealing(ranked, here)
         elif tier == "footprint" and self.order == "tour":
             ranked = self._tour(ranked, here)
         for d, size, mask, goal in ranked:
@@ -893,7 +906,8 @@ class FrontierPlanner:
         seen at a grazing angle, and the look-around that reveals what lies behind it stands
         in front of it, not where the drive first enters its footprint (ROS map 2's strip
         mouth: 0.69 m^2 from the footprint's first cell at the wall's corner, 3.65 m^2 from
-        the nearest, 0.2 m from its voxels).  Empty where none is reachable."""
+        the nearest, 0.2 m from its voxels; :meth:`_revealing` keeps those that reveal
+        enough).  Empty where none is reachable."""
         idx = np.argwhere(goal[box]) + [b.start or 0 for b in box]
         idx = idx[np.isfinite(here.from_robot[tuple(idx.T)])]
         out = np.zeros(goal.shape, dtype=bool)
@@ -904,22 +918,63 @@ class FrontierPlanner:
             out[tuple(near.T)] = True
         return out
 
-    def _reveals(self, goal: np.ndarray, d: float, here: Replan) -> float:
-        """The unseen area (2D, m^2) or volume (3D, m^3) that the look-around on arrival at
-        the cluster with viewpoint cells ``goal`` (:meth:`_nearest_viewpoints`; at the first
-        the drive reaches, ``d`` cells from the robot) would reveal: the volumetric gain (:meth:`MeasurementPredictor.
+    def _revealing(self, ranked, here: Replan):
+        """The small clusters of ``ranked`` (``(d, size, mask, viewpoints)``, nearest first),
+        each where the look-around at one of its viewpoints would reveal ``min_reveal``, its
+        viewpoints narrowed to the cells where it would (so that the drive arrives at one:
+        ROS map 2's strip mouth, 0.45 m^2 from the nearest cell the drive entered first
+        beside a wall's end, 3.6 m^2 from one 0.25 m aside), ``d`` their nearest; evaluated
+        lazily, as the visits need them."""
+        for d, size, mask, goal in ranked:
+            cells = np.argwhere(goal & np.isfinite(here.from_robot))
+            enough = cells[self._reveals(cells, here.root[2, 3]) >= self.min_reveal]
+            if len(enough):
+                goal = np.zeros(goal.shape, dtype=bool)
+                goal[tuple(enough.T)] = True
+                yield float(here.from_robot[goal].min()), size, mask, goal
+
+    def _reveals(self, cells: np.ndarray, z: float) -> np.ndarray:
+        """The unseen area (2D, m^2) or volume (3D, m^3) that the look-around at each of the
+        wavefront ``cells`` (K, 3) would reveal (:meth:`look_around_gain`; 2D: at height ``z``).
+
+        The answers are kept, and only the cells the map's changes since can reach are asked
+        again (:meth:`GaussianTSDF.changed_blocks`): a view's gain reads the voxels within the
+        sensor's range of its origin along each axis (the lattice box of
+        :func:`~volexplore.kernels.queries.visible_unknown`), and the origins lie within the
+        camera's offset from the cell's centre.  The same answers as asking every cell."""
+        predictor = self.predictor
+        tsdf, version = predictor.tsdf, predictor.map_version
+        kept = self._revealed
+        if kept is None or kept[0] is not tsdf or (self.grid.planar and kept[2] != z):
+            gains = np.full(self.grid.shape, np.nan)
+        else:
+            gains = kept[3]
+            if kept[1] != version:
+                margin = predictor.sensor.max_range + float(np.linalg.norm(T_BODY_CAMERA[:3, 3])) \
+                    + 2.0 * tsdf.voxel_size
+                gains[self.grid.near_blocks(tsdf.changed_blocks(kept[1]), tsdf, margin)] = np.nan
+        ask = cells[np.isnan(gains[tuple(cells.T)])]
+        if len(ask):
+            gains[tuple(ask.T)] = self.look_around_gain(ask, z)
+        self._revealed = (tsdf, version, z, gains)
+        return gains[tuple(cells.T)]
+
+    def look_around_gain(self, cells: np.ndarray, z: float) -> np.ndarray:
+        """The unseen area (2D, m^2) or volume (3D, m^3) that the look-around at each of the
+        wavefront ``cells`` (K, 3) would reveal: the volumetric gain (:meth:`MeasurementPredictor.
         visible_unknown`, ray cast through the map, on the lattice of the wavefront's cells)
-        of its best heading, the body level at the cell's centre (2D: at the robot's height)."""
-        centre = self.grid.centres(here.entry(goal, d)[None])[0]
+        of its best heading, the body level at the cell's centre (2D: at height ``z``)."""
+        centres = self.grid.centres(cells)
         if self.grid.planar:
-            centre[2] = here.root[2, 3]
+            centres[:, 2] = z
         turns = max(1, len(full_turn(self.primitives)))
-        # world from body: a level body at the cell centre, at each of the look-around's headings
-        poses = np.stack([pose_from_xyz_yaw(*centre, yaw) for yaw in np.arange(turns) * (2.0 * math.pi / turns)])
+        yaws = np.arange(turns) * (2.0 * math.pi / turns)
+        # world from body: a level body at each cell centre, at each of the look-around's headings
+        poses = np.stack([pose_from_xyz_yaw(*c, yaw) for c in centres for yaw in yaws]).reshape(-1, 4, 4)
         vs = self.predictor.tsdf.voxel_size
         stride = max(1, int(round(self.grid.cell / vs)))
-        voxels = self.predictor.visible_unknown(poses @ T_BODY_CAMERA, stride).max()  # world from sensor
-        return float(voxels) * vs ** (2 if self.grid.planar else 3)
+        voxels = self.predictor.visible_unknown(poses @ T_BODY_CAMERA, stride)  # world from sensor
+        return voxels.reshape(len(cells), turns).max(axis=1, initial=0.0) * vs ** (2 if self.grid.planar else 3)
 
     def moved(self, along: np.ndarray) -> None:
         """The robot went through body poses ``along`` (K, 4, 4), world from body: the cells
