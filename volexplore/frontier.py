@@ -926,7 +926,7 @@ class FrontierPlanner:
         beside a wall's end, 3.6 m^2 from one 0.25 m aside), ``d`` their nearest; evaluated
         lazily, as the visits need them."""
         for d, size, mask, goal in ranked:
-            cells = np.argwhere(goal & np.isfinite(here.from_robot))
+            cells = np.argwhere(goal)  # (reachable: :meth:`_nearest_viewpoints`)
             enough = cells[self._reveals(cells, here.root[2, 3]) >= self.min_reveal]
             if len(enough):
                 goal = np.zeros(goal.shape, dtype=bool)
