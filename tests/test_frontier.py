@@ -580,6 +580,8 @@ def test_a_viewpoint_sees_the_voxels_in_range_and_view_that_no_surface_hides():
                         [1.0, 0.0, 0.9],     # 0.4 m up at 1 m, over the wall (z 0.66 at x 0.4, top 0.575)
                         [0.0, 0.7, 0.3]])    # 0.2 m down at 0.7 m: inside
     assert pred.visible_targets(origin, targets)[0] == 3
+    # Target by target (after a look-around, the global layer's dormant voxels): the same rule.
+    assert pred.targets_in_sight(origin[0], targets).tolist() == [True, False, False, True, True]
 
 
 def test_a_cluster_that_no_viewpoint_sees_is_given_up_on_at_once():
@@ -770,10 +772,11 @@ def test_a_cluster_with_no_reachable_cell_in_its_footprint_is_visited_from_withi
     assert all(p.first_step is not None and p.first_step.length == 0.0 for p in turns)
     assert (goals.far_tries[tuple(cells[on_island].T)] == 1).all()  # the whole cluster: one try from afar
     assert not goals.tries[tuple(cells[on_island].T)].any()
-    # Looked around here: the other tries at once, and the cluster is given up on from afar ...
+    # Looked around here, with the map unchanged: the viewpoint test says it saw the rim, which
+    # stays unseen, so the cluster is given up on from afar at once (3D's rule with the ray
+    # cast: FUEL's dormant viewpoints) ...
     assert goals.plan(robot).stop_reason == "no reachable frontier cluster left"
-    assert goals.given_up == [(int(mask.sum()), "at a viewpoint within the sensor's range where the robot has "
-                                                "looked around (from afar)")]
+    assert [reason for _, reason in goals.given_up] == ["a look-around had it in view, it stays (from afar)"]
     assert (goals.far_tries[tuple(cells[on_island].T)] == config.frontier_planner.max_tries).all()
     # ... not from its footprint: once a way there opens (a corridor of free space), its goal again.
     tsdf.mark_free(np.stack([np.linspace(-1.9, -0.6, 27), np.zeros(27), np.full(27, 0.5)], axis=1), 0.3)
@@ -841,3 +844,47 @@ def test_the_progress_term_lets_the_tree_drive_towards_the_global_goal():
     assert np.allclose(bonuses[0], [0.0, 200.0])  # the weight times 2 m of progress
     assert decide(100.0, -0.5)[0] == "drive"  # the tree's best node is farther: the drive's step
     assert decide(100.0, 0.0)[0] == "drive"  # no nearer
+
+
+def _corridor(frontier):
+    """A seen-free corridor along x (2D, 5 cm voxels): x in [-1.5, 1.5] m, y in [-0.4, 0.4] m,
+    walled at y = +-0.45 m (TSDF voxels behind a surface) and open at both ends onto unseen
+    space, whose voxels are the two clusters, at x = +-1.55 m.  The global layer over it with
+    the library's config and ``frontier`` settings on top."""
+    from volexplore.config import config_from_dict
+
+    vs = 0.05
+    tsdf = vx.GaussianTSDF(vs, trunc_pos=0.3, slice_height=0.5)
+    ii, jj = np.meshgrid(np.arange(-30, 31), np.arange(-8, 9), indexing="ij")
+    tsdf.mark_free(np.stack([ii.ravel() * vs, jj.ravel() * vs, np.full(ii.size, 0.5)], axis=1), 0.01)
+    wall = np.array([[i * vs, j * vs, 0.5] for i in range(-30, 31) for j in (-9, 9)])
+    tsdf.mark_free(wall, 0.01)  # allocates the walls' blocks
+    flat, _ = tsdf._flat_indices(np.round(wall / vs).astype(np.int64))
+    mean, precision, state = tsdf._buffers()
+    mean[flat], precision[flat], state[flat] = -0.01, 1e4, vx.VoxelState.TSDF
+    _, _, goals, _ = _layer(tsdf, config_from_dict({"frontier": frontier}), (0.0, 0.0))
+    return goals
+
+
+def test_the_cluster_a_drive_heads_for_stays_the_goal_within_the_commit_margin():
+    """``frontier.commit_margin`` (3D's default 1 m; the building's robot changed its goal at
+    nearly every step between a cranny's floor and its ceiling): with the nearest cluster as
+    the goal, the one the last drive headed for stays the goal while the other is nearer by
+    at most the margin, and not once it is nearer by more.  A corridor open at both ends, the
+    robot on its axis facing the wall: at x = +0.3 m the +x end is nearer; at -0.2 m the -x end
+    is nearer by about 0.4 m (the goal stays at +x with the margin, not without); at -0.7 m
+    by about 1.4 m (the -x end with either)."""
+    def goal_end(goals, x):
+        plan = goals.plan(pose_from_xyz_yaw(x, 0.0, 0.5, np.pi / 2))
+        assert plan.first_step is not None
+        return np.sign(goals.goal.target[:, 0].mean())
+
+    committed = _corridor({"order": "nearest", "commit_margin": 1.0})
+    assert committed.commit_margin == 1.0
+    assert [goal_end(committed, x) for x in (0.3, -0.2, -0.7)] == [1, 1, -1]
+    nearest = _corridor({"order": "nearest"})
+    assert nearest.commit_margin == 0.0  # the 2D default
+    assert [goal_end(nearest, x) for x in (0.3, -0.2, -0.7)] == [1, -1, -1]
+    # 3D's default margin, and the tour (2D's default order) is not reordered by it.
+    assert Config().for_mode(planar=False).frontier.commit_margin == 1.0
+    assert Config().for_mode(planar=True).frontier.commit_margin == 0.0

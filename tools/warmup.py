@@ -59,6 +59,7 @@ def compile_half(half: str) -> None:
                 agent.tsdf.extract_mesh()  # its closure beside the TSDF voxels
             agent.predictor.visible_unknown((T @ agent.T_body_sensor)[None])
             agent.predictor.visible_targets(T[:3, 3][None], T[:3, 3][None] + 1.0)  # the global layer's viewpoints
+            agent.predictor.targets_in_sight(T[:3, 3].copy(), T[:3, 3][None] + 1.0)  # ... and after a look-around
             wavefront(np.ones((2, 2, 1), dtype=bool), np.eye(2, dtype=bool)[:, :, None])
             corner = np.zeros((1, 3), dtype=np.int64)
             mark_boxes(np.zeros((2, 2, 1), dtype=bool), corner, corner)  # the global layer's cells to ask again

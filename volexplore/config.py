@@ -99,6 +99,15 @@ MODE_DEFAULTS = {
     # off (not measured there).
     "frontier.min_reveal": {"2d": 1.0, "3d": 0.0},
     "frontier.unreachable_steps": {"2d": 300, "3d": None},
+    # The cluster a drive heads for stays the goal while no other is nearer by more than this
+    # (m along the wavefront).  In 3D the nearest cluster changed at nearly every step between
+    # a cranny's floor and its ceiling as the robot climbed towards one and descended towards
+    # the other (the building, steps 1545-1725: 0.2 points of coverage in 180 steps).  With the
+    # dormant voxels of the ray-cast viewpoints the building (seed 0) had 58.5 % coverage at
+    # step 2200 against 57.3 % (48.0 % with this alone), office seeds 0-2 98.9-99.2 % against
+    # 99.3 %, ten rooms 99.44 % in 179 steps against 99.53 % in 202 (README, "Global
+    # exploration").  2D keeps the nearest of every replan (not measured there).
+    "frontier.commit_margin": {"2d": 0.0, "3d": 1.0},
 }
 
 
@@ -296,8 +305,15 @@ class FrontierConfig:
     #: viewpoints along the wavefront than the robot; the tree's step is taken where its best
     #: node is nearer (information on the way), else the drive's; 0: off (the drive alone)
     progress_weight: float = 0.0
+    #: m: the cluster that the global layer's drive heads for stays its goal while no other
+    #: cluster is nearer along the wavefront by more than this (arriving at another's
+    #: viewpoint still counts there first); 0: the nearest at every replan; default: 0 (2D),
+    #: 1.0 (3D), see MODE_DEFAULTS (with ``order = "nearest"`` only)
+    commit_margin: float | None = None
 
     def __post_init__(self) -> None:
+        if self.commit_margin is not None and not self.commit_margin >= 0:
+            raise ConfigError(f"frontier.commit_margin must be >= 0, got {self.commit_margin!r}")
         if not self.progress_weight >= 0:
             raise ConfigError(f"frontier.progress_weight must be >= 0, got {self.progress_weight!r}")
         if self.stall_steps < 1:

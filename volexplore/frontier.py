@@ -420,7 +420,7 @@ class FrontierPlanner:
 
     def __init__(self, config: FrontierPlannerConfig, tree: PrimitiveTree, max_nodes: int,
                  order: str = "nearest", ray_cast_viewpoints: bool = False, range_viewpoints: bool = False,
-                 min_reveal: float = 0.0) -> None:
+                 min_reveal: float = 0.0, commit_margin: float = 0.0) -> None:
         self.config = config
         #: "nearest": the nearest cluster first (Yamauchi); "tour": the first of the shortest
         #: open tour through all clusters (:meth:`_tour`, after FUEL)
@@ -434,6 +434,9 @@ class FrontierPlanner:
         #: once no cluster of ``min_cluster`` voxels is reachable, a smaller one is a goal where
         #: its look-around would reveal this much unseen space (:meth:`_reveals`); 0: never
         self.min_reveal = float(min_reveal)
+        #: m: with ``order = "nearest"``, the cluster the last drive headed for stays the goal
+        #: while no other is nearer along the wavefront by more than this (:meth:`_committed`)
+        self.commit_margin = float(commit_margin)
         #: frontier voxels a cluster needs to be a goal
         self.min_cluster = int(mode_default(config.min_cluster, "frontier_planner.min_cluster", tree.planar))
         self.tree = tree
@@ -457,6 +460,7 @@ class FrontierPlanner:
         #: (motions, how) of each way on found where the drive's tree had none (:meth:`_escape`)
         self.ways_out: list[tuple[int, str]] = []
         self._target = np.zeros(self.grid.shape, dtype=bool)  # cells of the cluster being visited
+        self._driving = np.zeros(self.grid.shape, dtype=bool)  # cells of the cluster the last drive headed for
         self._closest = math.inf  # the nearest the drive to the target has come (cells)
         self._no_progress = 0
         self._target_size = 0.0  # its frontier voxels when the robot arrived
@@ -464,6 +468,8 @@ class FrontierPlanner:
         # whether it looks from afar (the try counts in far_tries)
         self._visit: tuple[np.ndarray, str, bool] = (self._target, "", False)
         self._looked = np.zeros(self.grid.shape, dtype=bool)  # the cells of past look-arounds
+        # where the last look-around was and whether from afar, until its check (:meth:`_give_up_unrevealed`)
+        self._looked_from: tuple[np.ndarray, bool] | None = None
         self._revealed: tuple | None = None  # the look-around gains kept (:meth:`_reveals`)
         self.driven = np.zeros(self.grid.shape, dtype=bool)  #: the cells of the robot's own path
         self._closed = np.zeros(self.grid.shape, dtype=bool)  # cells a stalled drive could not enter
@@ -501,6 +507,7 @@ class FrontierPlanner:
                 self._looked[tuple(cell)] = True
                 part, reason, far = self._visit
                 self._tried(part, reason, far=far)
+                self._looked_from = (root[:3, 3].copy(), far)  # its views are in the map at the next replan
             return self._in_place(root, step, self._target_size, t_start)
         # Follow the way out that the finer tree found, while its next motion stays admissible.
         if self._escaping:
@@ -513,6 +520,9 @@ class FrontierPlanner:
         frontiers = tsdf.frontiers(self.predictor.lo, self.predictor.hi)
         labels = cluster_frontiers(frontiers, tsdf.voxel_size)
         cells = self.grid.cells(frontiers)
+        if self._looked_from is not None and self.ray_cast_viewpoints:
+            self._give_up_unrevealed(*self._looked_from, frontiers, cells)
+        self._looked_from = None
         self.goal = GoalView(frontiers, labels, np.zeros((0, 3)), np.zeros((0, 3)))
         if not self._candidates(frontiers, cells, labels) \
                 and not (self.min_reveal > 0 and self._candidates(frontiers, cells, labels, True)):
@@ -627,6 +637,9 @@ class FrontierPlanner:
             if math.isfinite(d):
                 ranked.append((d, len(mine), mask, goal))
         ranked.sort(key=lambda r: (r[0], -r[1]))
+        if self.order == "nearest" and self.commit_margin > 0:
+            ranked = self._committed(ranked)
+        self._driving = np.zeros(self.grid.shape, dtype=bool)  # (set again where this replan drives)
         if tier == "small":
             ranked = self._revealing(ranked, here)
         elif tier == "footprint" and self.order == "tour":
@@ -677,6 +690,7 @@ class FrontierPlanner:
                 way, how = self._escape(here.root, dist)
                 if way:
                     self._show(mask, goal)
+                    self._driving = mask
                     self._target_size, self._escaping = float(size), way[1:]
                     self.ways_out.append((len(way), how))
                     return self._in_place(here.root, way[0], float(size), here.t_start), True
@@ -689,6 +703,7 @@ class FrontierPlanner:
             path = branch(here.parent, best)
             step = self.primitives[here.prim[path[0]]]
             self._show(mask, goal)
+            self._driving = mask
             self.drive_distance = dist
             return self._plan(here.node_poses, here.parent, here.prim, best, step, float(size), here.t_start), True
         return None, self.visits > tries
@@ -794,6 +809,22 @@ class FrontierPlanner:
         if self.grid.planar:
             self.goal.tour[:, 2] = here.root[2, 3]
         return [ranked[k - 1] for k in order]
+
+    def _committed(self, ranked: list) -> list:
+        """``ranked`` (distance, size, cluster mask, viewpoint mask; nearest first) with the
+        cluster the last replan's drive headed for (the nearest candidate that shares cells
+        with it: the map splits and shrinks clusters) moved before every other not nearer by
+        more than ``commit_margin``; the clusters whose viewpoints the robot stands at stay
+        first (an arrival looks around, or counts its try, there).  Without it the nearest of
+        two clusters over one spot, a cranny's floor and its ceiling, changed at nearly every
+        step as the robot climbed towards one and descended towards the other."""
+        kept = next((i for i, r in enumerate(ranked) if (r[2] & self._driving).any()), None)
+        if kept is None:
+            return ranked
+        first = next(i for i, r in enumerate(ranked) if r[0] > 0 or i == kept)  # after the arrivals
+        if ranked[kept][0] <= ranked[first][0] + self.commit_margin / self.grid.cell:
+            ranked.insert(first, ranked.pop(kept))
+        return ranked
 
     def _candidates(self, frontiers: np.ndarray, cells: np.ndarray, labels: np.ndarray,
                     small: bool = False, far: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -1050,6 +1081,24 @@ class FrontierPlanner:
         if newly.any():
             self.given_up.append((int(newly.sum()), reason + (" (from afar)" if far else "")))
 
+    def _give_up_unrevealed(self, origin: np.ndarray, far: bool, frontiers: np.ndarray, cells: np.ndarray) -> None:
+        """After a look-around at ``origin`` (with ``ray_cast_viewpoints``; ``far``: a visit
+        from afar, :attr:`far_tries`): the frontier voxels (centres ``frontiers``, wavefront
+        ``cells``) that the viewpoint test says it saw (:meth:`MeasurementPredictor.
+        targets_in_sight`) and that are still unseen, in the map with all its views, cannot
+        be seen from there; their cells are given up on at once (FUEL's dormant viewpoints),
+        besides the one try at the cells of the cluster the visit was for.  Without it the whole building's robot gave up such crannies a
+        cell at a time: 93 of 123 give-ups in 2200 steps were "at a viewpoint where the robot
+        has looked around", most of one to six cells (README, "Global exploration")."""
+        live = (self.far_tries if far else self.tries)[tuple(cells.T)] < self.config.max_tries
+        reach = self.predictor.sensor.max_range
+        near = np.flatnonzero(live & np.all(np.abs(frontiers[:, :2] - origin[:2]) <= reach, axis=1))
+        seen = near[self.predictor.targets_in_sight(origin, frontiers[near])]
+        if len(seen):
+            mask = np.zeros(self.grid.shape, dtype=bool)
+            mask[tuple(cells[seen].T)] = True
+            self._tried(mask, "a look-around had it in view, it stays", give_up=True, far=far)
+
     def _seen_from(self, cell: np.ndarray) -> np.ndarray:
         """The cells a look-around at ``cell`` sees: the part of a cluster a visit there tried."""
         mask = np.zeros(self.grid.shape, dtype=bool)
@@ -1185,4 +1234,5 @@ def build_global_goals(config: Config, predictor: MeasurementPredictor, primitiv
                                                             "frontier.ray_cast_viewpoints", planar),
                            range_viewpoints=mode_default(config.frontier.range_viewpoints,
                                                          "frontier.range_viewpoints", planar),
-                           min_reveal=mode_default(config.frontier.min_reveal, "frontier.min_reveal", planar))
+                           min_reveal=mode_default(config.frontier.min_reveal, "frontier.min_reveal", planar),
+                           commit_margin=mode_default(config.frontier.commit_margin, "frontier.commit_margin", planar))

@@ -20,7 +20,7 @@ import numpy as np
 from .config import Config, SensorConfig, mode_default
 from .errors import InputError
 from .kernels import prediction as P
-from .kernels.queries import ball_known_free, visible_targets, visible_unknown
+from .kernels.queries import ball_known_free, targets_in_sight, visible_targets, visible_unknown
 from .kernels.voxels import MapView, Region
 from .sensors import PinholeCamera, RowSensor, Sensor
 from .tsdf import GaussianTSDF, sensor_params
@@ -225,6 +225,17 @@ class MeasurementPredictor:
                                np.ascontiguousarray(targets, dtype=np.float64).reshape(-1, 3),
                                float(s.min_range), float(s.max_range), float(s.vertical_slope), self._view,
                                self.tsdf.slice_height is not None)
+
+    def targets_in_sight(self, origin: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """Which of the voxels centred at ``targets`` (T, 3) a level turn in place at ``origin``
+        (3,), world frame, sees (the rule of :meth:`visible_targets`): a bool per target."""
+        if self._view is None:
+            self.refresh()
+        s = self.sensor
+        return targets_in_sight(np.ascontiguousarray(origin, dtype=np.float64).reshape(3),
+                                np.ascontiguousarray(targets, dtype=np.float64).reshape(-1, 3),
+                                float(s.min_range), float(s.max_range), float(s.vertical_slope), self._view,
+                                self.tsdf.slice_height is not None)
 
     def known_free(self, points: np.ndarray, radius: float, body: np.ndarray | None = None) -> np.ndarray:
         """Whether the robot (a ball of ``radius``) may stand at each point (N, 3); see

@@ -412,31 +412,48 @@ def _hidden(ox, oy, oz, dx, dy, dz, ix, iy, iz, planar, view):
     return False
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _in_sight(ox, oy, oz, target, min_range, max_range, slope, view, planar):
+    """Whether a level turn in place at ``(ox, oy, oz)`` sees the voxel centred at ``target``
+    (3,): at a horizontal distance in ``[min_range, max_range]``, inside the vertical half
+    field of view (``|dz| <= slope * distance``; planar: the slice, no elevation) and with a
+    line of sight that crosses no occupied voxel (:func:`_hidden`; unknown voxels do not
+    block it, the optimistic rule of NBVP and FUEL)."""
+    vs = view.voxel_size
+    ix = int(round(target[0] / vs))
+    iy = int(round(target[1] / vs))
+    iz = int(round(target[2] / vs))
+    dx, dy = ix * vs - ox, iy * vs - oy
+    dz = 0.0 if planar else iz * vs - oz
+    h = math.sqrt(dx * dx + dy * dy)
+    if h < min_range or h > max_range or abs(dz) > slope * h:
+        return False
+    return not _hidden(ox, oy, oz, dx, dy, dz, ix, iy, iz, planar, view)
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def visible_targets(origins, targets, min_range, max_range, slope, view, planar):
     """For each origin (V, 3), how many of the voxels whose centres are ``targets`` (T, 3) a
-    level turn in place there sees: at a horizontal distance in ``[min_range, max_range]``,
-    inside the vertical half field of view (``|dz| <= slope * distance``; planar: the slice,
-    no elevation) and with a line of sight that crosses no occupied voxel (:func:`_hidden`;
-    unknown voxels do not block it, the optimistic rule of NBVP and FUEL)."""
-    vs = view.voxel_size
+    level turn in place there sees (:func:`_in_sight`)."""
     n = origins.shape[0]
     out = np.zeros(n, dtype=np.int64)
     for v in prange(n):
-        ox, oy, oz = origins[v, 0], origins[v, 1], origins[v, 2]
         count = 0
         for k in range(targets.shape[0]):
-            ix = int(round(targets[k, 0] / vs))
-            iy = int(round(targets[k, 1] / vs))
-            iz = int(round(targets[k, 2] / vs))
-            dx, dy = ix * vs - ox, iy * vs - oy
-            dz = 0.0 if planar else iz * vs - oz
-            h = math.sqrt(dx * dx + dy * dy)
-            if h < min_range or h > max_range or abs(dz) > slope * h:
-                continue
-            if not _hidden(ox, oy, oz, dx, dy, dz, ix, iy, iz, planar, view):
+            if _in_sight(origins[v, 0], origins[v, 1], origins[v, 2], targets[k], min_range, max_range, slope, view,
+                         planar):
                 count += 1
         out[v] = count
+    return out
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def targets_in_sight(origin, targets, min_range, max_range, slope, view, planar):
+    """Which of the voxels whose centres are ``targets`` (T, 3) a level turn in place at
+    ``origin`` (3,) sees (:func:`_in_sight`): a bool per target."""
+    out = np.zeros(targets.shape[0], dtype=np.bool_)
+    for k in prange(targets.shape[0]):
+        out[k] = _in_sight(origin[0], origin[1], origin[2], targets[k], min_range, max_range, slope, view, planar)
     return out
 
 
