@@ -14,7 +14,7 @@ def test_the_viewpoint_check_reports_the_tests_precision_on_a_saved_map(tmp_path
     """Three steps of the office (its look-around under way), the map saved; the tool checks
     its two largest clusters: a row per cluster and the totals, and the ray cast's voxels in
     sight are mostly revealed by the real look-around (precision above a half: the test is
-    worth its name; the office's 150-step map gave 0.97)."""
+    worth its name; the office's 150-step map gave 0.65, the building's 0.97)."""
     saved = tmp_path / "m.npz"
     assert main(["explore", "office", "--steps", "3", "--quiet", "--save-map", str(saved)]) == 0
     capsys.readouterr()

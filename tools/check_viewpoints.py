@@ -49,9 +49,10 @@ def main() -> None:
         tsdf = GaussianTSDF.load(args.map)
         return tsdf, build_predictor(config, tsdf, sensor, bounds)
 
-    tsdf, predictor = fresh()
+    tsdf, predictor = fresh()  # the saved map: the clusters and each one's viewpoint
     layer = build_global_goals(config, predictor, explorer.agent.primitives, explorer.planar)
     grid = layer.grid
+    sight = grid.sight(config.frontier_planner.reach, predictor.sensor)  # the clusters' sight footprints
     frontiers = tsdf.frontiers(predictor.lo, predictor.hi)
     labels = cluster_frontiers(frontiers, tsdf.voxel_size)
     cells = grid.cells(frontiers)
@@ -68,22 +69,22 @@ def main() -> None:
         voxels, mine = frontiers[labels == k], cells[labels == k]
         mask = np.zeros(grid.shape, dtype=bool)
         mask[tuple(mine.T)] = True
-        idx = np.argwhere(grid.within(mask, layer._sight, mine) & free)
+        idx = np.argwhere(grid.within(mask, sight, mine) & free)
         if not len(idx):
             print(f"{len(voxels):7d}  no known-free cell in its footprint")
             continue
         # Stage: the footprint cell whose look-around the test says sees most of the cluster.
         origins = grid.centres(idx)
         best = origins[int(np.argmax(predictor.visible_targets(origins, voxels)))]
-        tsdf, predictor = fresh()
-        in_sight = predictor.targets_in_sight(best, voxels)
+        look, look_predictor = fresh()  # a fresh copy for this cluster's look-around
+        in_sight = look_predictor.targets_in_sight(best, voxels)
         # Stage: the real look-around there, into a fresh copy of the map, and where each
         # voxel in sight fell in the rendered images (0 never in view, 1 occluded, 2 seen).
         fate = np.zeros(len(voxels), dtype=np.int64)
         for j in range(headings):
             T = pose_from_xyz_yaw(*best, j * 2.0 * math.pi / headings) @ T_BODY_CAMERA  # world from camera
             depth = explorer.world.render(sensor, T)
-            tsdf.integrate(depth, sensor, T)
+            look.integrate(depth, sensor, T)
             T_inv = np.linalg.inv(T)  # camera from world
             p = voxels @ T_inv[:3, :3].T + T_inv[:3, 3]
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -93,8 +94,8 @@ def main() -> None:
                 & (v >= 0) & (v <= sensor.height - 1)
             i = np.flatnonzero(ok)
             d = depth[np.round(v[i]).astype(np.int64), np.round(u[i]).astype(np.int64)]
-            fate[i] = np.maximum(fate[i], np.where(d >= p[i, 2] - tsdf.trunc_neg, 2, 1))  # NaN: occluded
-        revealed = tsdf.query(voxels)[2] != VoxelState.UNKNOWN
+            fate[i] = np.maximum(fate[i], np.where(d >= p[i, 2] - look.trunc_neg, 2, 1))  # NaN: occluded
+        revealed = look.query(voxels)[2] != VoxelState.UNKNOWN
         missed = in_sight & ~revealed
         row = [len(voxels), in_sight.sum(), revealed.sum(), (in_sight & revealed).sum(),
                (missed & (fate == 1)).sum(), (missed & (fate == 0)).sum()]

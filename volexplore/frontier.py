@@ -460,7 +460,7 @@ class FrontierPlanner:
         #: (motions, how) of each way on found where the drive's tree had none (:meth:`_escape`)
         self.ways_out: list[tuple[int, str]] = []
         self._target = np.zeros(self.grid.shape, dtype=bool)  # cells of the cluster being visited
-        self._driving = np.zeros(self.grid.shape, dtype=bool)  # cells of the cluster the last drive headed for
+        self._driving: np.ndarray | None = None  # cells of the cluster the last drive headed for
         self._closest = math.inf  # the nearest the drive to the target has come (cells)
         self._no_progress = 0
         self._target_size = 0.0  # its frontier voxels when the robot arrived
@@ -639,7 +639,7 @@ class FrontierPlanner:
         ranked.sort(key=lambda r: (r[0], -r[1]))
         if self.order == "nearest" and self.commit_margin > 0:
             ranked = self._committed(ranked)
-        self._driving = np.zeros(self.grid.shape, dtype=bool)  # (set again where this replan drives)
+        self._driving = None  # (set again where this replan drives)
         if tier == "small":
             ranked = self._revealing(ranked, here)
         elif tier == "footprint" and self.order == "tour":
@@ -818,6 +818,8 @@ class FrontierPlanner:
         first (an arrival looks around, or counts its try, there).  Without it the nearest of
         two clusters over one spot, a cranny's floor and its ceiling, changed at nearly every
         step as the robot climbed towards one and descended towards the other."""
+        if self._driving is None:
+            return ranked
         kept = next((i for i, r in enumerate(ranked) if (r[2] & self._driving).any()), None)
         if kept is None:
             return ranked
@@ -1087,9 +1089,10 @@ class FrontierPlanner:
         ``cells``) that the viewpoint test says it saw (:meth:`MeasurementPredictor.
         targets_in_sight`) and that are still unseen, in the map with all its views, cannot
         be seen from there; their cells are given up on at once (FUEL's dormant viewpoints),
-        besides the one try at the cells of the cluster the visit was for.  Without it the whole building's robot gave up such crannies a
-        cell at a time: 93 of 123 give-ups in 2200 steps were "at a viewpoint where the robot
-        has looked around", most of one to six cells (README, "Global exploration")."""
+        besides the one try at the cells of the cluster the visit was for.  Without it the
+        whole building's robot gave up such crannies a cell at a time: 93 of 116 give-ups in
+        2200 steps were "at a viewpoint where the robot has looked around", most of one to
+        six cells (README, "Global exploration")."""
         live = (self.far_tries if far else self.tries)[tuple(cells.T)] < self.config.max_tries
         reach = self.predictor.sensor.max_range
         near = np.flatnonzero(live & np.all(np.abs(frontiers[:, :2] - origin[:2]) <= reach, axis=1))

@@ -218,24 +218,21 @@ class MeasurementPredictor:
         of ``origins`` (V, 3), world frame, sees: within the sensor's range and vertical
         field of view, its line of sight through the map crossing no surface
         (:func:`volexplore.kernels.queries.visible_targets`)."""
-        if self._view is None:
-            self.refresh()
-        s = self.sensor
         return visible_targets(np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3),
-                               np.ascontiguousarray(targets, dtype=np.float64).reshape(-1, 3),
-                               float(s.min_range), float(s.max_range), float(s.vertical_slope), self._view,
-                               self.tsdf.slice_height is not None)
+                               *self._sight_rule(targets))
 
     def targets_in_sight(self, origin: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Which of the voxels centred at ``targets`` (T, 3) a level turn in place at ``origin``
         (3,), world frame, sees (the rule of :meth:`visible_targets`): a bool per target."""
+        return targets_in_sight(np.ascontiguousarray(origin, dtype=np.float64).reshape(3), *self._sight_rule(targets))
+
+    def _sight_rule(self, targets: np.ndarray) -> tuple:
+        """The targets and the rule's arguments after the origins, as the sight kernels take them."""
         if self._view is None:
             self.refresh()
         s = self.sensor
-        return targets_in_sight(np.ascontiguousarray(origin, dtype=np.float64).reshape(3),
-                                np.ascontiguousarray(targets, dtype=np.float64).reshape(-1, 3),
-                                float(s.min_range), float(s.max_range), float(s.vertical_slope), self._view,
-                                self.tsdf.slice_height is not None)
+        return (np.ascontiguousarray(targets, dtype=np.float64).reshape(-1, 3), float(s.min_range),
+                float(s.max_range), float(s.vertical_slope), self._view, self.tsdf.slice_height is not None)
 
     def known_free(self, points: np.ndarray, radius: float, body: np.ndarray | None = None) -> np.ndarray:
         """Whether the robot (a ball of ``radius``) may stand at each point (N, 3); see
