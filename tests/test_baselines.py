@@ -224,7 +224,8 @@ def test_frontier_goal_cells_are_where_a_level_look_around_sees_the_cluster():
 def test_goal_cells_stamped_from_the_clusters_cells_equal_the_whole_grids_filter():
     """``WavefrontGrid.within`` stamps the footprint at each cell of the mask; on random masks
     (up to 200 cells, at the grid's edges too) and footprints, symmetric or not, it equals
-    ndimage's maximum filter over the whole grid, with and without the cells given."""
+    ndimage's maximum filter over the whole grid, with and without the cells given (each
+    once, or repeated as a cluster's cells come, one per voxel)."""
     from scipy import ndimage
     from volexplore.frontier import WavefrontGrid
     rng = np.random.default_rng(0)
@@ -238,6 +239,10 @@ def test_goal_cells_stamped_from_the_clusters_cells_equal_the_whole_grids_filter
         whole = ndimage.maximum_filter(mask.astype(np.uint8), footprint=footprint, mode="constant") > 0
         assert np.array_equal(WavefrontGrid.within(mask, footprint), whole)
         assert np.array_equal(WavefrontGrid.within(mask, footprint, np.argwhere(mask)), whole)
+        cells = np.argwhere(mask)
+        repeated = np.concatenate([cells, cells[rng.integers(0, max(len(cells), 1), 3 * len(cells))]])
+        assert np.array_equal(WavefrontGrid.within(mask, footprint, repeated[rng.permutation(len(repeated))]),
+                              whole)  # every cell, some many times, in any order
 
 
 def corridor_tree(direction_deg: float, half_width: float = 0.22) -> PrimitiveTree:

@@ -99,11 +99,15 @@ def test_the_kept_answers_of_the_global_layer_are_those_of_the_whole_map(scene_n
     blocks changed since (``GaussianTSDF.changed_blocks``) and near the robot's old and new
     positions, and ``GaussianTSDF.frontiers`` scans again only the changed blocks and their
     neighbours, and ``FrontierPlanner._reveals`` (the small-cluster tier's look-around gains)
-    asks again only the cells within the sensor's range of the changed blocks: at every step
-    of a 3D and a 2D exploration, the same cells as a new grid that asks every cell, the same
-    frontier voxels as a scan of the whole map, and the same gains as asking each cell anew
-    (a fixed sample of cells); the grid asks far fewer cells, and in 2D the gains are asked
-    again for fewer cells than the sample holds."""
+    asks again only the cells within the sensor's range of the changed blocks, and
+    ``FrontierPlanner._sees`` (the viewpoint test's counts) asks again only where a changed
+    block meets the box of its targets and cells: at every step of a 3D and a 2D
+    exploration, the same cells as a new grid that asks every cell, the same frontier voxels
+    as a scan of the whole map, the same gains as asking each cell anew (a fixed sample of
+    cells), and the same counts as the ray cast asked anew (two fixed target sets, one far
+    from the robot's changes, one in the middle of them); the grid asks far fewer cells, in
+    2D the gains are asked again for fewer cells than the sample holds, and the counts of
+    the far set are asked again for fewer."""
     from volexplore.config import config_from_dict
     from volexplore.explorer import Explorer
     from volexplore.frontier import WavefrontGrid
@@ -117,6 +121,19 @@ def test_the_kept_answers_of_the_global_layer_are_those_of_the_whole_map(scene_n
     real = grid.predictor.known_free
     sample = np.random.default_rng(0).integers(0, grid.shape, size=(24 if grid.planar else 6, 3))
     gain = goals.look_around_gain
+    rng = np.random.default_rng(1)
+    lo, hi = grid.predictor.lo, grid.predictor.hi
+    middle = (lo + hi) / 2
+    target_sets = [middle + rng.uniform(-0.5, 0.5, (40, 3)) * (hi - lo) / 2,  # around the middle
+                   np.array(hi) - rng.uniform(0.0, 0.2, (40, 3)) * (hi - lo)]  # at a corner of the bounds
+    if grid.planar:
+        for t in target_sets:
+            t[:, 2] = middle[2]
+    every = np.argwhere(np.ones(grid.shape, dtype=bool))
+    corner = every[np.all((grid.centres(every) >= np.array(hi) - 0.3 * (hi - lo))[:, :2], axis=1)]
+    sight_cells = [every[::max(1, len(every) // 300)], corner[::max(1, len(corner) // 100)]]
+    counted = []
+    here = type("Here", (), {})()
 
     def on_step(rec, plan, depth):
         grid.predictor.refresh()
@@ -134,6 +151,16 @@ def test_the_kept_answers_of_the_global_layer_are_those_of_the_whole_map(scene_n
         kept_gains = goals._reveals(sample, z)
         del goals.look_around_gain
         assert np.array_equal(kept_gains, gain(sample, z)), rec.step
+        here.root = rec.T_world_body
+        real_targets = goals.predictor.visible_targets
+        for k, targets in enumerate(target_sets):
+            goals.predictor.visible_targets = lambda o, t: (counted.append((k, len(o))), real_targets(o, t))[1]
+            kept_counts = goals._sees(sight_cells[k], targets, here)
+            del goals.predictor.visible_targets
+            origins = grid.centres(sight_cells[k])
+            if grid.planar:
+                origins[:, 2] = z
+            assert np.array_equal(kept_counts, real_targets(origins, targets)), (rec.step, k)
 
     checked = []
     explorer.run(on_step)
@@ -141,6 +168,8 @@ def test_the_kept_answers_of_the_global_layer_are_those_of_the_whole_map(scene_n
     assert np.median(asked[1:]) < 0.5 * np.prod(grid.shape)
     if grid.planar:  # (the furnished rooms lie within the sensor's range of every change)
         assert sum(regained) < 0.9 * len(sample) * (steps + 1)
+    far = sum(n for k, n in counted if k == 1)
+    assert far < 0.9 * len(sight_cells[1]) * (steps + 1)  # the far set's counts were kept
 
 
 def test_a_change_in_the_next_block_reaches_a_cells_answer():

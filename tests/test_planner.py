@@ -1,5 +1,6 @@
 """Prediction from the map (Sec. III-B, V) and the tree-search planner (Algorithm 1)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -607,3 +608,58 @@ def test_a_bonus_chooses_the_node_of_the_best_information_plus_bonus():
     assert np.allclose(pushed.best_path[-1], pushed.node_poses[best])
     assert pushed.best_value == pushed.values[best]
     assert (pushed.best_path[-1, :3, 3] - pose[:3, 3]) @ away < 0  # it backs away
+
+
+def _plan_arrays(plan):
+    return (plan.first_step, plan.best_value, plan.horizon, plan.num_measurements, plan.node_poses.tobytes(),
+            plan.parent.tobytes(), plan.primitive.tobytes(), np.nan_to_num(plan.values, nan=-7.0).tobytes())
+
+
+def explorer_in_a_room(sensing_steps):
+    """A generated furnished room (3D, the library defaults) after a few steps of its start's
+    look-around: a partial 3D map."""
+    from volexplore.scene import furnished_room
+
+    cfg = Config(seed=0)
+    cfg.explore.max_steps = sensing_steps
+    ex = Explorer(World(vx.Scene.from_mesh(furnished_room(1), "furnished"), cfg.seed), cfg)
+    ex.run()
+    return ex
+
+
+@pytest.mark.parametrize("planar", [True, False])
+def test_a_plan_from_the_last_plans_pose_and_map_values_its_views_without_predicting_them(planar):
+    """The progress term's plan follows the tree's own from the same pose on the same map
+    (``Agent._guided``): it reuses that plan's tree and views (``_GrownTree``), predicting
+    only the levels the first plan did not grow, and it is the plan a fresh planner makes,
+    bit for bit.  From another pose, on a new version of the map, or with another
+    configuration (the path recursion), the tree grows afresh."""
+    ex = explorer_after(1, 4) if planar else explorer_in_a_room(4)
+    pose = ex.T_world_body
+    prims, pred = ex.agent.planner.primitives, ex.agent.predictor
+    bonus = lambda poses: 0.3 * poses[:, 0, 3]  # noqa: E731  (a reward for going east)
+    # INFOMIN 0: the tree's own plan stops at horizon 1, the progress term's grows on where
+    # its best node has no information; 1e12: both grow to the deepest horizon.
+    for info_min in (0.0, 1e12):
+        cfg = PlannerConfig(horizon=1, max_horizon=3, info_min=info_min)
+        kept = TreePlanner(cfg, prims, pred, T_BODY_CAMERA, 0.2, planar=planar)
+        first = kept.plan(pose)
+        assert first.num_nodes > 1 and first.predicted == first.num_nodes - 1
+        again = kept.plan(pose, bonus=bonus)
+        fresh = TreePlanner(cfg, prims, pred, T_BODY_CAMERA, 0.2, planar=planar).plan(pose, bonus=bonus)
+        assert _plan_arrays(again) == _plan_arrays(fresh)
+        assert again.predicted == max(0, fresh.num_nodes - first.num_nodes)  # the levels the first lacked
+        assert kept.plan(pose).predicted == 0  # and the tree's own plan again
+        moved = pose.copy()
+        moved[0, 3] += 0.01
+        other = kept.plan(moved)
+        assert other.predicted == other.num_nodes - 1  # another pose: grown afresh
+        assert kept.plan(moved).predicted == 0
+        pred.tsdf._version += 1  # a new version of the map: grown afresh
+        try:
+            assert _plan_arrays(kept.plan(moved)) == _plan_arrays(other)
+            assert kept.plan(pose).predicted == first.num_nodes - 1
+        finally:
+            pred.tsdf._version -= 1
+        kept.config = dataclasses.replace(cfg, path_recursion=True)
+        assert kept.plan(pose).predicted == first.num_nodes - 1

@@ -252,6 +252,29 @@ def test_the_kept_statistics_are_those_of_one_pass_over_the_map_bit_for_bit(tmp_
     assert tsdf.num_blocks > 100
 
 
+def test_the_views_seen_free_blocks_are_those_whose_every_voxel_is_seen_free():
+    """``MapView.block_free`` (``kernels.voxels.blocks_seen_free``, the blocks the depth
+    prediction skips) against its array formulation over the blocks' voxels, on a map of
+    the office after views and the body marked free (blocks all free, mixed, and buffer slots
+    with no block)."""
+    from volexplore.mapping import scripted_views
+
+    scene = vx.Scene.load("office")
+    cam = vx.PinholeCamera.from_fov(80, 60, 58.0, min_range=0.5, max_range=4.5)
+    rng = np.random.default_rng(2)
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+    for T in scripted_views(scene, 6):
+        tsdf.integrate(scene.render_depth(cam, T, rng=rng), cam, T)
+        tsdf.mark_free(T[None, :3, 3], 0.6)
+        view = tsdf.view()
+        buf = view.table[view.table >= 0]  # the blocks' buffer slots
+        expected = np.zeros(len(view.state) // tsdf.block_resolution ** 3, dtype=bool)
+        expected[buf] = np.all(view.state.reshape(-1, tsdf.block_resolution ** 3)[buf] == VoxelState.SEEN_FREE,
+                               axis=1)
+        assert np.array_equal(view.block_free, expected)
+    assert 0 < expected.sum() < len(buf) < len(expected)
+
+
 def test_extracted_mesh_lies_on_the_wall():
     cam = small_camera()
     tsdf = vx.GaussianTSDF(VOXEL)

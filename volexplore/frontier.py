@@ -198,12 +198,17 @@ class WavefrontGrid:
         """Cells with a cell of ``mask`` at an offset of ``footprint`` (a grey dilation):
         the footprint stamped at each of ``mask``'s cells, a cost that follows the cluster's
         cells (the 3D footprint has ~850 cells), not the box it spans.  ``cells``: the (N, 3)
-        indices of ``mask``'s cells, where the caller has them (spares a search of the whole
-        grid)."""
+        indices of ``mask``'s cells (all of them, repeats allowed: a cluster's come one per
+        voxel, and each is stamped once), where the caller has them (spares a search of the
+        whole grid)."""
         out = np.zeros(mask.shape, dtype=bool)
         idx = np.argwhere(mask) if cells is None else cells
         if not len(idx):
             return out
+        if cells is not None:  # each cell once (a cluster's cells come one per voxel)
+            lo = idx.min(axis=0)
+            hi = idx.max(axis=0) + 1
+            idx = np.argwhere(mask[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]) + lo
         # ndimage.maximum_filter's answer (mode "constant"): cell i is set where mask has a
         # cell at i + o for an offset o of the footprint, so each cell c stamps c - o.
         offsets = np.argwhere(footprint) - np.array(footprint.shape) // 2
@@ -266,24 +271,39 @@ def cluster_frontiers(centres: np.ndarray, voxel_size: float) -> np.ndarray:
 def connected_voxels(lin, extent):
     """26-connected components of voxels given by their raster indices ``lin`` (sorted,
     repeats allowed) into the box ``extent``: each voxel's component, numbered 0.. by its
-    first voxel in raster order."""
+    first voxel in raster order.  Each voxel joins the 13 neighbours after it in raster
+    order; the first entry at or after a neighbour's index is found by a cursor per
+    neighbour offset, which only moves forward (the indices grow with the voxel's), as a
+    binary search of ``lin`` would find it."""
     n = lin.shape[0]
     root = np.arange(n)
     ny, nz = extent[1], extent[2]
+    delta = np.empty(13, dtype=np.int64)  # the 13 neighbours after a voxel in raster order
+    step = np.empty((13, 3), dtype=np.int64)
+    m = 0
+    for dx in range(0, 2):
+        for dy in range(-1, 2):
+            for dz in range(-1, 2):
+                if dx == 0 and (dy < 0 or (dy == 0 and dz <= 0)):
+                    continue
+                delta[m] = (dx * ny + dy) * nz + dz
+                step[m, 0], step[m, 1], step[m, 2] = dx, dy, dz
+                m += 1
+    cursor = np.zeros(13, dtype=np.int64)
     for i in range(n):
         x, rest = divmod(lin[i], ny * nz)
         y, z = divmod(rest, nz)
-        for dx in range(0, 2):
-            for dy in range(-1, 2):
-                for dz in range(-1, 2):
-                    if dx == 0 and (dy < 0 or (dy == 0 and dz <= 0)):
-                        continue  # the 13 neighbours after this voxel in raster order
-                    a, b, c = x + dx, y + dy, z + dz
-                    if a >= extent[0] or b < 0 or b >= ny or c < 0 or c >= nz:
-                        continue
-                    j = np.searchsorted(lin, (a * ny + b) * nz + c)
-                    if j < n and lin[j] == (a * ny + b) * nz + c:
-                        _union(root, i, j)
+        for k in range(13):
+            want = lin[i] + delta[k]
+            j = cursor[k]
+            while j < n and lin[j] < want:
+                j += 1
+            cursor[k] = j
+            a, b, c = x + step[k, 0], y + step[k, 1], z + step[k, 2]
+            if a >= extent[0] or b < 0 or b >= ny or c < 0 or c >= nz:
+                continue
+            if j < n and lin[j] == want:
+                _union(root, i, j)
         if i + 1 < n and lin[i + 1] == lin[i]:
             _union(root, i, i + 1)  # the same voxel twice
     label = np.full(n, -1, dtype=np.int64)
@@ -471,6 +491,10 @@ class FrontierPlanner:
         # where the last look-around was and whether from afar, until its check (:meth:`_give_up_unrevealed`)
         self._looked_from: tuple[np.ndarray, bool] | None = None
         self._revealed: tuple | None = None  # the look-around gains kept (:meth:`_reveals`)
+        # the viewpoint test's counts kept per set of targets (:meth:`_sees`), and the sets
+        # asked for since the last replan began
+        self._sight_counts: dict = {}
+        self._sight_asked: set = set()
         self.driven = np.zeros(self.grid.shape, dtype=bool)  #: the cells of the robot's own path
         self._closed = np.zeros(self.grid.shape, dtype=bool)  # cells a stalled drive could not enter
         self.reopened = 0  #: times the closed cells were reopened (nothing was reachable without them)
@@ -516,6 +540,8 @@ class FrontierPlanner:
                 return self._in_place(root, step, self._target_size, t_start)
             self._escaping = []
         # Clusters: connected frontier voxels, large enough, not given up on.
+        self._sight_counts = {k: v for k, v in self._sight_counts.items() if k in self._sight_asked}
+        self._sight_asked = set()
         tsdf = self.predictor.tsdf
         frontiers = tsdf.frontiers(self.predictor.lo, self.predictor.hi)
         labels = cluster_frontiers(frontiers, tsdf.voxel_size)
@@ -925,11 +951,44 @@ class FrontierPlanner:
 
     def _sees(self, cells: np.ndarray, targets: np.ndarray, here: Replan) -> np.ndarray:
         """How many of ``targets`` a look-around at each cell's centre sees (2D: at the
-        robot's height)."""
+        robot's height).
+
+        The counts are kept per set of targets and asked again only where the map changed
+        in a block that meets the box of the targets and the cells counted (a line of sight
+        from a cell to a target stays in that box): the same counts as asking every cell.
+        Target sets not asked for in a replan are dropped at the next."""
         origins = self.grid.centres(cells)
         if self.grid.planar:
             origins[:, 2] = here.root[2, 3]
-        return self.predictor.visible_targets(origins, targets)
+        tsdf, version = self.predictor.tsdf, self.predictor.map_version
+        key = (targets.tobytes(), float(origins[0, 2]) if self.grid.planar else 0.0)
+        kept = self._sight_counts.get(key)
+        if kept is not None and (kept[0] is not tsdf or kept[1] != version and self._changed_in(kept, targets)):
+            kept = None
+        counts, lo, hi = ({}, np.full(3, np.inf), np.full(3, -np.inf)) if kept is None else kept[2:]
+        lin = np.ravel_multi_index(tuple(cells.T), self.grid.shape).tolist()
+        have = np.array([counts.get(i, -1) for i in lin], dtype=np.int64)
+        ask = have < 0
+        if ask.any():
+            have[ask] = self.predictor.visible_targets(origins[ask], targets)
+            counts.update(zip(np.asarray(lin)[ask].tolist(), have[ask].tolist()))
+            lo, hi = np.minimum(lo, origins[ask].min(axis=0)), np.maximum(hi, origins[ask].max(axis=0))
+        self._sight_counts[key] = (tsdf, version, counts, lo, hi)
+        self._sight_asked.add(key)
+        return have
+
+    def _changed_in(self, kept: tuple, targets: np.ndarray) -> bool:
+        """Whether a block changed since ``kept``'s version meets the box of ``targets`` and
+        the cells ``kept`` counted (:meth:`_sees`)."""
+        tsdf = self.predictor.tsdf
+        blocks = tsdf.changed_blocks(kept[1])
+        if not len(blocks):
+            return False
+        size = tsdf.voxel_size * tsdf.block_resolution
+        lo = np.minimum(kept[3], targets.min(axis=0)) - tsdf.voxel_size
+        hi = np.maximum(kept[4], targets.max(axis=0)) + tsdf.voxel_size
+        # (in the slice the line's voxels lie in the targets' layer, inside the box too)
+        return bool(np.all((blocks * size <= hi) & ((blocks + 1) * size >= lo), axis=1).any())
 
     def _nearest_viewpoints(self, goal: np.ndarray, voxels: np.ndarray, here: Replan,
                             box: tuple[slice, ...]) -> np.ndarray:

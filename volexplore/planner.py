@@ -193,6 +193,37 @@ def branch(parent: np.ndarray, node: int) -> list[int]:
     return path[::-1]
 
 
+class _GrownTree:
+    """A plan's tree as far as it has grown: node poses (world from body), parents,
+    primitives and levels in creation order (level by level), the overlap-pruning cells
+    taken, and each level's predicted views packed in ``measured`` one level after another.
+    ``ends[b]``: (nodes, measurements, whether the tree grows past level b) once b levels
+    are built, so that the tree at any horizon is a prefix.  It depends on the pose it grew
+    from, the map and the planner's configuration only; a plan from the same pose on the same
+    map version with the same configuration reuses it."""
+
+    def __init__(self, T_world_body: np.ndarray, map_version: int, config: PlannerConfig, pose_keys,
+                 measured: MeasurementBuffer) -> None:
+        root = np.array(T_world_body, dtype=np.float64)
+        self._key = (map_version, root.tobytes(), config)
+        self.poses, self.parent, self.prim, self.level = [root], [-1], [-1], [0]
+        self.seen = set(pose_keys(root[None]))
+        self.offsets = [np.zeros(2, dtype=np.int64)]  # per level: its views' measurement offsets (the root has none)
+        self.keys, self.meas, self.gain = [], [], [np.zeros(1)]  # per level (the path recursion sorts them)
+        self.sorted_parts = []  # per level: its measurements sorted by key (path recursion)
+        self.measured = measured
+        measured.clear()  # every level's measurements, packed one after another
+        self.n_meas = 0
+        self.built = 0
+        self.ends = [(1, 0, True)]
+        self.expanded = self.predicted = 0  # nodes expanded, views predicted, over its plans
+
+    def grew_from(self, T_world_body: np.ndarray, map_version: int, config: PlannerConfig) -> bool:
+        """Whether this tree grew from ``T_world_body`` on the map at ``map_version`` with
+        ``config``."""
+        return self._key == (map_version, np.asarray(T_world_body, dtype=np.float64).tobytes(), config)
+
+
 class TreePlanner:
     """Algorithm 1 with overlap pruning and branch-and-bound."""
 
@@ -214,6 +245,7 @@ class TreePlanner:
         self.T_body_sensor = np.asarray(T_body_sensor, dtype=np.float64)
         self.planar = planar
         self._measured = MeasurementBuffer()  # a plan's predicted measurements (reused)
+        self._grown: _GrownTree | None = None  # the last plan's tree, its views in _measured
 
     # -------------------------------------------------------------- planning
     def plan(self, T_world_body: np.ndarray, bonus=None) -> Plan:
@@ -221,84 +253,93 @@ class TreePlanner:
         of the tree's node poses (N, 4, 4) giving each node a value (nats) added to its path
         information when the best node is chosen (the global layer's progress term); with it,
         branch-and-bound is off (its bound knows nothing of the bonus) and ``best_value`` stays
-        the best path's information."""
+        the best path's information.
+
+        A plan from the pose and map of the previous plan (the progress term's plan after the
+        tree's own) values the views that plan predicted instead of predicting them again: the
+        tree and its views depend on the pose and the map only, so the plan is the same."""
         c = self.config
         t_start = time.perf_counter()
         self.predictor.refresh()
-        poses = [np.asarray(T_world_body, dtype=np.float64)]
-        parent = [-1]
-        prim = [-1]
-        level = [0]
-        seen = set(self.tree.pose_keys(poses[0][None]))
-        open_nodes = np.array([0], dtype=np.int64)  # the last level: the nodes to expand next
-        offsets = [np.zeros(2, dtype=np.int64)]  # the root has no view
-        keys, meas, gain = [], [], [np.zeros(1)]  # per level (the path recursion sorts them)
-        measured = self._measured
-        measured.clear()  # every level's measurements, packed one after another
-        sorted_parts = []  # per level: its measurements sorted by key (path recursion)
-        n_meas = 0
+        tree = self._grown
+        if tree is None or not tree.grew_from(T_world_body, self.predictor.map_version, c):
+            tree = self._grown = _GrownTree(T_world_body, self.predictor.map_version, c, self.tree.pose_keys,
+                                            self._measured)
         stages = dict.fromkeys(("expand", "depths", "band", "values"), 0.0)
+        expanded, predicted = tree.expanded, tree.predicted
         horizon = c.horizon
-        built = expanded = predicted = 0
         while True:
-            while built < horizon and len(open_nodes) and len(poses) < c.max_nodes:
-                t0 = time.perf_counter()
-                par, mi, child = self.tree.expand(open_nodes, poses, seen)
-                stages["expand"] += time.perf_counter() - t0
-                expanded += len(open_nodes)
-                child = child[: max(0, c.max_nodes - len(poses))]
-                par, mi = par[: len(child)], mi[: len(child)]
-                built += 1
-                first_new = len(poses)
-                poses.extend(child)
-                parent.extend(par.tolist())
-                prim.extend(mi.tolist())
-                level.extend([built] * len(child))
-                open_nodes = np.arange(first_new, len(poses), dtype=np.int64)
-                if len(child):
-                    t0 = time.perf_counter()
-                    path = self._path_precision(par, parent, offsets, keys, meas, sorted_parts) \
-                        if c.path_recursion and built > 1 else None
-                    stages["depths"] += time.perf_counter() - t0  # (the recursion's part of eq. 13)
-                    views = self.predictor.predict(child @ self.T_body_sensor, path, into=measured)
-                    predicted += len(child)
-                    stages["depths"] += views.depth_time_s
-                    stages["band"] += views.band_time_s
-                    offsets.append(views.offsets[1:] + n_meas)
-                    n_meas += views.num_measurements
-                    keys.append(views.keys)
-                    meas.append(views.meas_precision)
-                    gain.append(views.gain)
-                    sorted_parts.append(None)  # sorted by key when a later level needs it
+            # Grow the tree to the horizon, predicting each new level's views (lines 2-14).
+            self._grow(tree, horizon, stages)
+            b = min(horizon, tree.built)  # the levels the tree has at this horizon
+            n_nodes, n_meas, grows = tree.ends[b]
+            # Path values by depth-first search, with branch-and-bound (eq. 21-22).
             t0 = time.perf_counter()
-            values, best, visited = self._evaluate(parent, level, offsets, measured, gain, built,
-                                                   bonus is None and c.branch_and_bound)
-            if bonus is not None and len(poses) > 1:
-                total = values + bonus(np.stack(poses))
+            values, best, visited = self._evaluate(tree.parent[:n_nodes], tree.level[:n_nodes], tree.offsets[:b + 1],
+                                                   n_meas, tree.gain[:b + 1], b, bonus is None and c.branch_and_bound)
+            if bonus is not None and n_nodes > 1:
+                total = values + bonus(np.stack(tree.poses[:n_nodes]))
                 best = int(np.argmax(total[1:])) + 1 if np.isfinite(total[1:]).any() else 0
             stages["values"] += time.perf_counter() - t0
             best_value = float(values[best]) if best > 0 else 0.0
-            if best_value > self.info_min or horizon >= c.max_horizon or not len(open_nodes) \
-                    or len(poses) >= c.max_nodes:
+            if best_value > self.info_min or horizon >= c.max_horizon or not grows:
                 break
             horizon += 1  # Algorithm 1, line 16: look one primitive further
-        parent_a = np.asarray(parent, dtype=np.int64)
+        parent_a = np.asarray(tree.parent[:n_nodes], dtype=np.int64)
         path = branch(parent_a, best)
-        node_poses = np.stack(poses)
+        node_poses = np.stack(tree.poses[:n_nodes])
+        prim = tree.prim[:n_nodes]
         first = self.primitives[prim[path[0]]] if path else None
         return Plan(first, best_value, node_poses[[0] + path], node_poses, parent_a, values, horizon, n_meas,
                     stages["depths"] + stages["band"], time.perf_counter() - t_start, visited + 1,  # + the root
-                    np.asarray(prim, dtype=np.int64), stage_times_s=stages, expanded=expanded, predicted=predicted)
+                    np.asarray(prim, dtype=np.int64), stage_times_s=stages, expanded=tree.expanded - expanded,
+                    predicted=tree.predicted - predicted)
 
-    def _path_precision(self, par, parent, offsets, keys, meas, sorted_parts):
+    def _grow(self, tree: _GrownTree, horizon: int, stages: dict) -> None:
+        """Grow ``tree`` level by level up to ``horizon`` levels (while it has open nodes and
+        fewer than ``max_nodes``), predicting each new level's views: the children of the
+        last level's nodes (eq. 2, the collision rule, overlap pruning), their predicted
+        depths (eq. 12-13) and band measurements (eq. 14)."""
+        c = self.config
+        while tree.built < horizon and tree.ends[tree.built][2]:
+            t0 = time.perf_counter()
+            open_nodes = np.arange(tree.ends[tree.built - 1][0] if tree.built else 0, len(tree.poses), dtype=np.int64)
+            par, mi, child = self.tree.expand(open_nodes, tree.poses, tree.seen)
+            stages["expand"] += time.perf_counter() - t0
+            tree.expanded += len(open_nodes)
+            child = child[: max(0, c.max_nodes - len(tree.poses))]
+            par, mi = par[: len(child)], mi[: len(child)]
+            tree.built += 1
+            tree.poses.extend(child)
+            tree.parent.extend(par.tolist())
+            tree.prim.extend(mi.tolist())
+            tree.level.extend([tree.built] * len(child))
+            if len(child):
+                t0 = time.perf_counter()
+                path = self._path_precision(par, tree) if c.path_recursion and tree.built > 1 else None
+                stages["depths"] += time.perf_counter() - t0  # (the recursion's part of eq. 13)
+                views = self.predictor.predict(child @ self.T_body_sensor, path, into=tree.measured)
+                tree.predicted += len(child)
+                stages["depths"] += views.depth_time_s
+                stages["band"] += views.band_time_s
+                tree.offsets.append(views.offsets[1:] + tree.n_meas)
+                tree.n_meas += views.num_measurements
+                tree.keys.append(views.keys)
+                tree.meas.append(views.meas_precision)
+                tree.gain.append(views.gain)
+                tree.sorted_parts.append(None)  # sorted by key when a later level needs it
+            tree.ends.append((len(tree.poses), tree.n_meas, len(child) > 0 and len(tree.poses) < c.max_nodes))
+
+    def _path_precision(self, par, tree: _GrownTree):
         """The earlier views of each new view's path (its parent ``par`` and up to the root)
         and their predicted precisions, for the recursion after eq. (21)."""
+        offsets, sorted_parts = tree.offsets, tree.sorted_parts
         for i, part in enumerate(sorted_parts):
             if part is None:
                 local = np.concatenate([[0], offsets[i + 1] - offsets[i][-1]])  # the level's own
-                sorted_parts[i] = sort_by_key(local, keys[i], meas[i])
+                sorted_parts[i] = sort_by_key(local, tree.keys[i], tree.meas[i])
         earlier = np.full((len(par), len(sorted_parts)), -1, dtype=np.int64)
-        parent_a = np.asarray(parent, dtype=np.int64)
+        parent_a = np.asarray(tree.parent, dtype=np.int64)
         node = np.asarray(par, dtype=np.int64)
         for i in range(len(sorted_parts)):  # parent first, then up the path
             earlier[:, i] = np.where(node > 0, node, -1)
@@ -306,7 +347,7 @@ class TreePlanner:
         return PathPrecision(np.concatenate([p[0] for p in sorted_parts]),
                              np.concatenate([p[1] for p in sorted_parts]), np.concatenate(offsets), earlier)
 
-    def _evaluate(self, parent, level, offsets, measured, gain, max_level, branch_and_bound):
+    def _evaluate(self, parent, level, offsets, n_meas, gain, max_level, branch_and_bound):
         n = len(parent)
         parent_a = np.asarray(parent, dtype=np.int64)
         first_child = np.full(n, -1, dtype=np.int64)
@@ -316,7 +357,7 @@ class TreePlanner:
             next_sibling[node] = first_child[p]
             first_child[p] = node
         off = np.concatenate(offsets)
-        n = measured.size
+        measured, n = self._measured, n_meas
         return tree_values(parent_a, first_child, next_sibling, np.asarray(level, dtype=np.int64), off,
                            measured.keys[:n], measured.prior_var[:n], measured.meas_precision[:n],
                            np.concatenate(gain), max_level, branch_and_bound,

@@ -352,10 +352,8 @@ class GaussianTSDF:
             table = np.full(tuple(extent), -1, dtype=np.int64)
             k = keys.astype(np.int64) - origin
             table[k[:, 0], k[:, 1], k[:, 2]] = buf
-        block_free = np.zeros(len(state) // self.block_resolution ** 3, dtype=np.bool_)
-        if len(buf):
-            blocks = state.reshape(-1, self.block_resolution ** 3)[buf]
-            block_free[buf] = np.all(blocks == VoxelState.SEEN_FREE, axis=1)
+        # (a block's voxels are a multiple of eight: block_resolution is a power of two >= 2)
+        block_free = voxels.blocks_seen_free(state.view(np.uint64), buf, self.block_resolution ** 3 // 8)
         return MapView(origin, table, block_free, mean, precision, state, int(self.block_resolution),
                        float(self.voxel_size))
 

@@ -122,3 +122,26 @@ def lookup(view, ix, iy, iz):
 def in_bounds(lo, hi, x, y, z):
     return lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2]
 
+
+
+#: eight seen-free voxel states read as one 64-bit word
+_EIGHT_SEEN_FREE = np.uint64(int(SEEN_FREE) * 0x0101010101010101)
+
+
+@njit(cache=True, error_model="numpy")
+def blocks_seen_free(words, buf, block_words):
+    """Whether every voxel of each block is seen free (the depth prediction skips such
+    blocks, :class:`MapView`'s ``block_free``): ``words`` the voxel states in buffer order
+    read eight at a time (uint64; ``block_words`` a block), ``buf`` (M,) the blocks'
+    buffer indices; one bool per buffer slot, False where no block is.  A block's scan
+    stops at its first word with a voxel that is not seen free."""
+    out = np.zeros(words.shape[0] // block_words, dtype=np.bool_)
+    for i in range(buf.shape[0]):
+        b = buf[i]
+        free = True
+        for w in range(b * block_words, (b + 1) * block_words):
+            if words[w] != _EIGHT_SEEN_FREE:
+                free = False
+                break
+        out[b] = free
+    return out
