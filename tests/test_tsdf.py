@@ -252,6 +252,31 @@ def test_the_kept_statistics_are_those_of_one_pass_over_the_map_bit_for_bit(tmp_
     assert tsdf.num_blocks > 100
 
 
+def test_a_box_of_block_keys_changed_since_a_version_as_the_changed_blocks_say():
+    """``GaussianTSDF.changed_between`` (a box of block keys, inclusive) against
+    ``changed_blocks``: after each of a run of integrations, for every earlier version and
+    random boxes (inside, across and outside the blocks seen so far)."""
+    from volexplore.mapping import scripted_views
+
+    scene = vx.Scene.load("office")
+    cam = vx.PinholeCamera.from_fov(80, 60, 58.0, min_range=0.5, max_range=4.5)
+    rng = np.random.default_rng(3)
+    tsdf = vx.GaussianTSDF(VOXEL, trunc_pos=0.3)
+    answers = set()
+    for T in scripted_views(scene, 5):
+        tsdf.integrate(scene.render_depth(cam, T, rng=rng), cam, T)
+        for since in range(tsdf.version + 1):
+            changed = tsdf.changed_blocks(since)
+            for _ in range(20):
+                lo = rng.integers(-10, 130, 3) if not len(changed) else changed[rng.integers(len(changed))] - \
+                    rng.integers(-3, 6, 3)
+                hi = lo + rng.integers(-1, 8, 3)
+                inside = np.all((changed >= lo) & (changed <= hi), axis=1).any() if len(changed) else False
+                assert tsdf.changed_between(lo, hi, since) == inside, (since, lo, hi)
+                answers.add(bool(inside))
+    assert answers == {True, False}
+
+
 def test_the_views_seen_free_blocks_are_those_whose_every_voxel_is_seen_free():
     """``MapView.block_free`` (``kernels.voxels.blocks_seen_free``, the blocks the depth
     prediction skips) against its array formulation over the blocks' voxels, on a map of

@@ -979,16 +979,14 @@ class FrontierPlanner:
 
     def _changed_in(self, kept: tuple, targets: np.ndarray) -> bool:
         """Whether a block changed since ``kept``'s version meets the box of ``targets`` and
-        the cells ``kept`` counted (:meth:`_sees`)."""
+        the cells ``kept`` counted (:meth:`_sees`; a voxel looked up on a line of sight lies
+        within a voxel of it).  In the slice the line's voxels lie in the targets' layer,
+        inside the box too."""
         tsdf = self.predictor.tsdf
-        blocks = tsdf.changed_blocks(kept[1])
-        if not len(blocks):
-            return False
-        size = tsdf.voxel_size * tsdf.block_resolution
-        lo = np.minimum(kept[3], targets.min(axis=0)) - tsdf.voxel_size
-        hi = np.maximum(kept[4], targets.max(axis=0)) + tsdf.voxel_size
-        # (in the slice the line's voxels lie in the targets' layer, inside the box too)
-        return bool(np.all((blocks * size <= hi) & ((blocks + 1) * size >= lo), axis=1).any())
+        vs, res = tsdf.voxel_size, tsdf.block_resolution
+        lo = np.floor(np.minimum(kept[3], targets.min(axis=0)) / vs).astype(np.int64) - 1
+        hi = np.ceil(np.maximum(kept[4], targets.max(axis=0)) / vs).astype(np.int64) + 1
+        return tsdf.changed_between(lo // res, hi // res, kept[1])
 
     def _nearest_viewpoints(self, goal: np.ndarray, voxels: np.ndarray, here: Replan,
                             box: tuple[slice, ...]) -> np.ndarray:

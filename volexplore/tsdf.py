@@ -327,6 +327,15 @@ class GaussianTSDF:
         must look at again."""
         return np.argwhere(self._stamps > since) + self._stamp_origin
 
+    def changed_between(self, lo: np.ndarray, hi: np.ndarray, since: int) -> bool:
+        """Whether a block with key between ``lo`` and ``hi`` (3,, inclusive) changed after
+        version ``since`` (:meth:`changed_blocks`, asked of a box of keys alone)."""
+        a = np.maximum(np.asarray(lo, dtype=np.int64) - self._stamp_origin, 0)
+        b = np.minimum(np.asarray(hi, dtype=np.int64) - self._stamp_origin + 1, self._stamps.shape)
+        if self._stamps.size == 0 or np.any(b <= a):
+            return False
+        return bool(self._stamps[a[0]:b[0], a[1]:b[1], a[2]:b[2]].max() > since)
+
     def _active(self) -> tuple[np.ndarray, np.ndarray]:
         """(keys (M, 3) int32, buffer indices (M,)) of all allocated blocks."""
         hashmap = self._grid.hashmap()
