@@ -269,14 +269,13 @@ class TreePlanner:
         expanded, predicted = tree.expanded, tree.predicted
         horizon = c.horizon
         while True:
-            # Grow the tree to the horizon, predicting each new level's views (lines 2-14).
+            # Grow the tree to the horizon, predicting each new level's views (lines 3-6, 12-13).
             self._grow(tree, horizon, stages)
             b = min(horizon, tree.built)  # the levels the tree has at this horizon
             n_nodes, n_meas, grows = tree.ends[b]
-            # Path values by depth-first search, with branch-and-bound (eq. 21-22).
+            # Path values by depth-first search, with branch-and-bound (lines 7-11, eq. 21-22).
             t0 = time.perf_counter()
-            values, best, visited = self._evaluate(tree.parent[:n_nodes], tree.level[:n_nodes], tree.offsets[:b + 1],
-                                                   n_meas, tree.gain[:b + 1], b, bonus is None and c.branch_and_bound)
+            values, best, visited = self._evaluate(tree, b, bonus is None and c.branch_and_bound)
             if bonus is not None and n_nodes > 1:
                 total = values + bonus(np.stack(tree.poses[:n_nodes]))
                 best = int(np.argmax(total[1:])) + 1 if np.isfinite(total[1:]).any() else 0
@@ -347,18 +346,19 @@ class TreePlanner:
         return PathPrecision(np.concatenate([p[0] for p in sorted_parts]),
                              np.concatenate([p[1] for p in sorted_parts]), np.concatenate(offsets), earlier)
 
-    def _evaluate(self, parent, level, offsets, n_meas, gain, max_level, branch_and_bound):
-        n = len(parent)
-        parent_a = np.asarray(parent, dtype=np.int64)
-        first_child = np.full(n, -1, dtype=np.int64)
-        next_sibling = np.full(n, -1, dtype=np.int64)
-        for node in range(n - 1, 0, -1):  # children keep their creation order
+    def _evaluate(self, tree: _GrownTree, max_level: int, branch_and_bound: bool):
+        """The path values of ``tree``'s nodes down to level ``max_level`` (a prefix of it)."""
+        n_nodes, n_meas, _ = tree.ends[max_level]
+        parent_a = np.asarray(tree.parent[:n_nodes], dtype=np.int64)
+        first_child = np.full(n_nodes, -1, dtype=np.int64)
+        next_sibling = np.full(n_nodes, -1, dtype=np.int64)
+        for node in range(n_nodes - 1, 0, -1):  # children keep their creation order
             p = parent_a[node]
             next_sibling[node] = first_child[p]
             first_child[p] = node
-        off = np.concatenate(offsets)
-        measured, n = self._measured, n_meas
-        return tree_values(parent_a, first_child, next_sibling, np.asarray(level, dtype=np.int64), off,
-                           measured.keys[:n], measured.prior_var[:n], measured.meas_precision[:n],
-                           np.concatenate(gain), max_level, branch_and_bound,
+        measured = tree.measured
+        return tree_values(parent_a, first_child, next_sibling, np.asarray(tree.level[:n_nodes], dtype=np.int64),
+                           np.concatenate(tree.offsets[:max_level + 1]), measured.keys[:n_meas],
+                           measured.prior_var[:n_meas], measured.meas_precision[:n_meas],
+                           np.concatenate(tree.gain[:max_level + 1]), max_level, branch_and_bound,
                            self.predictor.tsdf.block_resolution)

@@ -123,7 +123,6 @@ def in_bounds(lo, hi, x, y, z):
     return lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2]
 
 
-
 #: eight seen-free voxel states read as one 64-bit word
 _EIGHT_SEEN_FREE = np.uint64(int(SEEN_FREE) * 0x0101010101010101)
 
