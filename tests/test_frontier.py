@@ -917,3 +917,43 @@ def test_the_cluster_a_drive_heads_for_stays_the_goal_within_the_commit_margin()
     # 3D's default margin, and the tour (2D's default order) is not reordered by it.
     assert Config().for_mode(planar=False).frontier.commit_margin == 1.0
     assert Config().for_mode(planar=True).frontier.commit_margin == 0.0
+
+
+def test_the_turn_to_a_cluster_is_the_fewest_turns_that_bring_each_of_its_voxels_into_view():
+    """``frontier.turn_to_cluster`` (FUEL's viewpoint yaw): the look-around on arrival turns
+    left or right only as far as puts every voxel of the visited part within the sensor's
+    horizontal half field of view (29 degrees) at one of the headings faced; turns of 0.8 rad.
+    Counted by hand from (-0.3, 0) m facing +x: 90 degrees left needs ceil((pi/2 - 0.506) /
+    0.8) = 2 left turns (6 right); 100 degrees right, 2 right turns; 10 degrees, one turn;
+    four voxels 90 degrees apart, 6 turns (4.8 rad); voxels every 30 degrees, 7 turns, whose
+    headings (5.6 rad and 2 x 0.506) cover the circle (a full look-around in 7 steps instead
+    of Yamauchi's 8).  The dormant-voxel check after a part turn reads only the voxels that
+    were in view (``_in_span``)."""
+    import dataclasses
+    import math
+
+    config = Config()
+    config.frontier.turn_to_cluster = True
+    pred, prims, goals, here = _layer(_walled_map(), config, (-0.3, 0.0))
+    left, right = (next(p for p in prims if p.length == 0.0 and s * p.omega[2] > 0.0) for s in (1, -1))
+
+    def turns(*bearings_deg):
+        pts = np.array([[-0.3 + math.cos(math.radians(b)), math.sin(math.radians(b)), 0.5] for b in bearings_deg])
+        cells = goals.grid.cells(pts)
+        part = np.zeros(goals.grid.shape, dtype=bool)
+        part[tuple(cells.T)] = True
+        return goals._arrival_turns(dataclasses.replace(here, frontiers=pts, frontier_cells=cells), part)
+
+    assert turns(90.0) == [left, left] and goals._turn_span == pytest.approx((0.0, 1.0, 1.6))
+    assert turns(80.0, 95.0) == [left, left]
+    assert turns(-100.0) == [right, right] and goals._turn_span == pytest.approx((0.0, -1.0, 1.6))
+    assert turns(10.0) == [left] and turns(-10.0) == [left]
+    assert turns(0.0, 90.0, 180.0, 270.0) == [left] * 6 and goals._turn_span == pytest.approx((0.0, 1.0, 4.8))
+    assert turns(*range(0, 360, 30)) == [left] * 7 and goals._turn_span is None
+    config.frontier.turn_to_cluster = False  # Yamauchi's full turn
+    assert len(_layer(_walled_map(), config, (-0.3, 0.0))[2]._arrival_turns(here, np.ones(goals.grid.shape, bool))) == 8
+    # In view during the two left turns from 0 rad (headings 0, 0.8, 1.6 rad, +-0.506 rad):
+    # bearings -29 to 121 degrees.
+    pts = np.array([[math.cos(math.radians(b)), math.sin(math.radians(b)), 0.5] for b in (90, 170, -20, -40, 120)])
+    assert goals._in_span(np.zeros(3), (0.0, 1.0, 1.6), pts).tolist() == [True, False, True, False, True]
+    assert goals._in_span(np.zeros(3), (0.0, -1.0, 1.6), pts).tolist() == [False, False, True, True, False]

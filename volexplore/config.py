@@ -108,6 +108,13 @@ MODE_DEFAULTS = {
     # 99.3 %, ten rooms 99.44 % in 179 steps against 99.53 % in 202 (README, "Global
     # exploration").  2D keeps the nearest of every replan (not measured there).
     "frontier.commit_margin": {"2d": 0.0, "3d": 1.0},
+    # The look-around on arrival at a cluster's viewpoint turns only as far as brings the
+    # visited part of the cluster into view (FUEL's viewpoint yaw), not a full turn.  Office
+    # seeds 0-2 end by themselves in 298, 308, 349 steps at 98.96, 98.88, 99.19 % against 447,
+    # 345, 458 at 99.14, 99.15, 98.91 %; ten rooms 99.37 % in 184.5 steps against 99.44 % in
+    # 179.2; the building 55.4 / 42.1 % coverage at step 1750 (seeds 0 / 1) against 55.5 /
+    # 43.3 % (README, "Global exploration").  2D keeps the full turn (not measured there).
+    "frontier.turn_to_cluster": {"2d": False, "3d": True},
 }
 
 
@@ -310,6 +317,11 @@ class FrontierConfig:
     #: viewpoint still counts there first); 0: the nearest at every replan; default: 0 (2D),
     #: 1.0 (3D), see MODE_DEFAULTS (with ``order = "nearest"`` only)
     commit_margin: float | None = None
+    #: the look-around on arrival at a cluster's viewpoint turns left or right only as far as
+    #: brings every frontier voxel of the part of the cluster it visits into the sensor's
+    #: horizontal field of view at one of its headings (FUEL's viewpoint yaw), not a full turn
+    #: in place (Yamauchi's sweep); default: see MODE_DEFAULTS
+    turn_to_cluster: bool | None = None
 
     def __post_init__(self) -> None:
         if self.commit_margin is not None and not self.commit_margin >= 0:

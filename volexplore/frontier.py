@@ -366,6 +366,9 @@ class Replan:
     around: np.ndarray  #: the cells within ``reach`` of the robot (a look-around there covers here)
     seen: np.ndarray  #: the cells a look-around from here sees: what a visit from here tries
     t_start: float
+    #: (N, 3) the frontier voxels' centres and (N, 3) their wavefront cells, this replan's
+    frontiers: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    frontier_cells: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
 
     def entry(self, goal: np.ndarray, d: float) -> np.ndarray:
         """The first cell (3,) of ``goal`` the drive reaches: one ``d`` cells from the robot,
@@ -401,7 +404,9 @@ class FrontierPlanner:
     found to its end (:meth:`_escape`).  A drive that stalls closes the wavefront's way on from the robot's
     cell (cells no tree node reaches), so that the next goal is routed round.  On arrival
     (the robot's cell is a goal cell) it turns a full circle in place (Yamauchi's sensor
-    sweep), unless it has already turned within ``reach`` of here (it saw what it could).
+    sweep), unless it has already turned within ``reach`` of here (it saw what it could);
+    with ``turn_to_cluster`` (the global layer's ``frontier.turn_to_cluster``), only as far
+    left or right as brings the visited part of the cluster into view (:meth:`_arrival_turns`).
     A visit is one try at the part of the cluster the look-around sees from there (a long
     cluster, a shadow edge whose near end the robot stands at, keeps its far part); a drive
     that gets no closer for ``progress_steps`` replans (or that keeps the robot within two
@@ -440,7 +445,7 @@ class FrontierPlanner:
 
     def __init__(self, config: FrontierPlannerConfig, tree: PrimitiveTree, max_nodes: int,
                  order: str = "nearest", ray_cast_viewpoints: bool = False, range_viewpoints: bool = False,
-                 min_reveal: float = 0.0, commit_margin: float = 0.0) -> None:
+                 min_reveal: float = 0.0, commit_margin: float = 0.0, turn_to_cluster: bool = False) -> None:
         self.config = config
         #: "nearest": the nearest cluster first (Yamauchi); "tour": the first of the shortest
         #: open tour through all clusters (:meth:`_tour`, after FUEL)
@@ -457,6 +462,10 @@ class FrontierPlanner:
         #: m: with ``order = "nearest"``, the cluster the last drive headed for stays the goal
         #: while no other is nearer along the wavefront by more than this (:meth:`_committed`)
         self.commit_margin = float(commit_margin)
+        #: the look-around on arrival turns only as far as brings the visited part of the
+        #: cluster into the sensor's horizontal field of view (FUEL's viewpoint yaw), not a
+        #: full turn (:meth:`_arrival_turns`)
+        self.turn_to_cluster = bool(turn_to_cluster)
         #: frontier voxels a cluster needs to be a goal
         self.min_cluster = int(mode_default(config.min_cluster, "frontier_planner.min_cluster", tree.planar))
         self.tree = tree
@@ -471,6 +480,9 @@ class FrontierPlanner:
         #: a cluster given up on from afar is still a goal once its footprint is reachable
         self.far_tries = np.zeros(self.grid.shape, dtype=np.int64)
         self._turns: list[MotionPrimitive] = []  # the look-around on arrival still to execute
+        # the headings the look-around under way covers, (yaw at its start, +1 left or -1
+        # right, the yaw it turns); None for a full turn (:meth:`_arrival_turns`)
+        self._turn_span: tuple[float, float, float] | None = None
         self._escaping: list[MotionPrimitive] = []  # the rest of the way on that _escape found
         # the finer tree that looks for a way out where the drive's tree gets no closer
         self._finer = PrimitiveTree(dataclasses.replace(
@@ -488,8 +500,9 @@ class FrontierPlanner:
         # whether it looks from afar (the try counts in far_tries)
         self._visit: tuple[np.ndarray, str, bool] = (self._target, "", False)
         self._looked = np.zeros(self.grid.shape, dtype=bool)  # the cells of past look-arounds
-        # where the last look-around was and whether from afar, until its check (:meth:`_give_up_unrevealed`)
-        self._looked_from: tuple[np.ndarray, bool] | None = None
+        # where the last look-around was, whether from afar and the headings it covered, until
+        # its check (:meth:`_give_up_unrevealed`)
+        self._looked_from: tuple[np.ndarray, bool, tuple | None] | None = None
         self._revealed: tuple | None = None  # the look-around gains kept (:meth:`_reveals`)
         # the viewpoint test's counts kept per set of targets (:meth:`_sees`), and the sets
         # asked for since the last replan began
@@ -523,16 +536,9 @@ class FrontierPlanner:
         if self._last_position is None:
             self._last_position = root[:3, 3].copy()
             self.driven[tuple(self.grid.cells(root[:3, 3])[0])] = True
-        # Look around on arrival: a full turn in place, then the visit counts as a try.
+        # Look around on arrival: turns in place, then the visit counts as a try.
         if self._turns:
-            step = self._turns.pop(0)
-            if not self._turns:
-                cell = self.grid.cells(root[:3, 3])[0]
-                self._looked[tuple(cell)] = True
-                part, reason, far = self._visit
-                self._tried(part, reason, far=far)
-                self._looked_from = (root[:3, 3].copy(), far)  # its views are in the map at the next replan
-            return self._in_place(root, step, self._target_size, t_start)
+            return self._in_place(root, self._next_turn(root), self._target_size, t_start)
         # Follow the way out that the finer tree found, while its next motion stays admissible.
         if self._escaping:
             step = self._escaping.pop(0)
@@ -589,7 +595,7 @@ class FrontierPlanner:
         # (looked at from nearby already, or unreached), the next; after tries, the clusters
         # again (a cluster tried around the robot may have a far part left).
         here = Replan(root, node_poses, parent, prim, free, tree, from_robot, cell, self._around(cell),
-                      self._seen_from(cell), t_start)
+                      self._seen_from(cell), t_start, frontiers, cells)
         # Once no large cluster is reachable, the small ones whose look-around reveals enough;
         # then the large ones with no reachable cell in their footprint, from the reachable
         # cells within the sensor's range that see them (:meth:`_seeing_in_range`), once no
@@ -685,9 +691,9 @@ class FrontierPlanner:
                 self._visit = (part, f"looked around at {where}, it stays", far)
                 self._target_size = float(size)
                 self._show(mask, goal)
-                self._turns = full_turn(self.primitives)
+                self._turns = self._arrival_turns(here, part)
                 self._recent.clear()  # the turn ends where it began: no cycle
-                return self._in_place(here.root, self._turns.pop(0), float(size), here.t_start), True
+                return self._in_place(here.root, self._next_turn(here.root), float(size), here.t_start), True
             # Drive: the first primitive towards the tree node nearest the goal.
             if not (mask & self._target).any():
                 self._target, self._closest, self._no_progress = mask, math.inf, 0
@@ -1140,12 +1146,76 @@ class FrontierPlanner:
         if newly.any():
             self.given_up.append((int(newly.sum()), reason + (" (from afar)" if far else "")))
 
-    def _give_up_unrevealed(self, origin: np.ndarray, far: bool, frontiers: np.ndarray, cells: np.ndarray) -> None:
+    def _arrival_turns(self, here: Replan, part: np.ndarray) -> list[MotionPrimitive]:
+        """The look-around on arrival ``here`` for the cluster's cells ``part`` (those a
+        look-around here sees): a full turn in place (Yamauchi's sensor sweep); with
+        ``turn_to_cluster``, the fewest turns left or right (at least one) after which the
+        headings the robot faced, each within the sensor's horizontal half field of view,
+        hold the bearing of every frontier voxel in ``part``'s cells (FUEL's viewpoint yaw),
+        or the full turn where that is no fewer.  Sets the headings covered (:attr:`_turn_span`;
+        None where they cover the circle)."""
+        full = full_turn(self.primitives)
+        self._turn_span = None
+        if not self.turn_to_cluster or not full or not len(here.frontiers):
+            return full
+        voxels = here.frontiers[part[tuple(here.frontier_cells.T)]]
+        if not len(voxels):
+            return full
+        yaw = math.atan2(here.root[1, 0], here.root[0, 0])  # the body's heading (x axis, world frame)
+        origin, half = here.root[:3, 3], self.predictor.sensor.horizontal_half_fov
+        best = None
+        for sign in (1.0, -1.0):
+            turn = next((p for p in self.primitives if p.length == 0.0 and sign * p.omega[2] > 0.0), None)
+            if turn is None:
+                continue
+            step = abs(turn.omega[2]) * turn.duration
+            ahead = self._ahead(origin, (yaw, sign, 0.0), voxels).max()
+            k = max(1, math.ceil((ahead - half) / step - 1e-9))
+            if best is None or k < best[0]:
+                best = (k, sign, turn, step)
+        if best is None or best[0] >= len(full):
+            return full
+        k, sign, turn, step = best
+        if k * step + 2.0 * half < 2.0 * math.pi:  # (else its headings cover the circle: a full look-around)
+            self._turn_span = (yaw, sign, k * step)
+        return [turn] * k
+
+    def _ahead(self, origin: np.ndarray, span: tuple, points: np.ndarray) -> np.ndarray:
+        """How far (rad, in [-h, 2 pi - h), h the sensor's horizontal half field of view) a turn
+        from heading ``span[0]`` in the direction ``span[1]`` (+1 left) must go until each of
+        ``points`` (K, 3) lies on its heading, from ``origin`` (the world's horizontal plane)."""
+        half = self.predictor.sensor.horizontal_half_fov
+        yaw, sign = span[0], span[1]
+        bearing = sign * (np.arctan2(points[:, 1] - origin[1], points[:, 0] - origin[0]) - yaw)
+        return np.mod(bearing + half, 2.0 * math.pi) - half
+
+    def _in_span(self, origin: np.ndarray, span: tuple, points: np.ndarray) -> np.ndarray:
+        """Which of ``points`` (K, 3) a part turn ``span`` (:attr:`_turn_span`) at ``origin``
+        had within the sensor's horizontal field of view at one of its headings."""
+        return self._ahead(origin, span, points) <= span[2] + self.predictor.sensor.horizontal_half_fov
+
+    def _next_turn(self, root: np.ndarray) -> MotionPrimitive:
+        """The look-around's next turn from ``root``; with its last, the visit counts as a try
+        (its views are in the map at the next replan, :meth:`_give_up_unrevealed`), and a full
+        turn marks the robot's cell as looked around (it saw what it could from here)."""
+        step = self._turns.pop(0)
+        if not self._turns:
+            if self._turn_span is None:
+                self._looked[tuple(self.grid.cells(root[:3, 3])[0])] = True
+            part, reason, far = self._visit
+            self._tried(part, reason, far=far)
+            self._looked_from = (root[:3, 3].copy(), far, self._turn_span)
+        return step
+
+    def _give_up_unrevealed(self, origin: np.ndarray, far: bool, span: tuple | None, frontiers: np.ndarray,
+                            cells: np.ndarray) -> None:
         """After a look-around at ``origin`` (with ``ray_cast_viewpoints``; ``far``: a visit
-        from afar, :attr:`far_tries`): the frontier voxels (centres ``frontiers``, wavefront
-        ``cells``) that the viewpoint test says it saw (:meth:`MeasurementPredictor.
-        targets_in_sight`) and that are still unseen, in the map with all its views, cannot
-        be seen from there; their cells are given up on at once (FUEL's dormant viewpoints),
+        from afar, :attr:`far_tries`; ``span``: the headings a part turn covered,
+        :meth:`_arrival_turns`, None for a full turn): the frontier voxels (centres
+        ``frontiers``, wavefront ``cells``) within those headings that the viewpoint test says
+        it saw (:meth:`MeasurementPredictor.targets_in_sight`) and that are still unseen, in
+        the map with all its views, cannot be seen from there; their cells are given up on at
+        once (FUEL's dormant viewpoints),
         besides the one try at the cells of the cluster the visit was for.  Without it the
         whole building's robot gave up such crannies a cell at a time: 93 of 116 give-ups in
         2200 steps were "at a viewpoint where the robot has looked around", most of one to
@@ -1153,6 +1223,8 @@ class FrontierPlanner:
         live = (self.far_tries if far else self.tries)[tuple(cells.T)] < self.config.max_tries
         reach = self.predictor.sensor.max_range
         near = np.flatnonzero(live & np.all(np.abs(frontiers[:, :2] - origin[:2]) <= reach, axis=1))
+        if span is not None:
+            near = near[self._in_span(origin, span, frontiers[near])]
         seen = near[self.predictor.targets_in_sight(origin, frontiers[near])]
         if len(seen):
             mask = np.zeros(self.grid.shape, dtype=bool)
@@ -1295,4 +1367,6 @@ def build_global_goals(config: Config, predictor: MeasurementPredictor, primitiv
                            range_viewpoints=mode_default(config.frontier.range_viewpoints,
                                                          "frontier.range_viewpoints", planar),
                            min_reveal=mode_default(config.frontier.min_reveal, "frontier.min_reveal", planar),
-                           commit_margin=mode_default(config.frontier.commit_margin, "frontier.commit_margin", planar))
+                           commit_margin=mode_default(config.frontier.commit_margin, "frontier.commit_margin", planar),
+                           turn_to_cluster=mode_default(config.frontier.turn_to_cluster, "frontier.turn_to_cluster",
+                                                        planar))

@@ -120,6 +120,12 @@ class PinholeCamera:
         return (self.height / 2.0) / self.fy
 
     @property
+    def horizontal_half_fov(self) -> float:
+        """Radians: a level camera sees a point whose horizontal bearing from its optical axis
+        is within this (as :attr:`vertical_slope`, from the image's half width)."""
+        return math.atan((self.width / 2.0) / self.fx)
+
+    @property
     def intrinsic_matrix(self) -> np.ndarray:
         """The 3x3 matrix K (float64)."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
@@ -178,6 +184,11 @@ class RowSensor:
     def vertical_slope(self) -> float:
         """0: the row is level (:attr:`PinholeCamera.vertical_slope`)."""
         return 0.0
+
+    @property
+    def horizontal_half_fov(self) -> float:
+        """Radians, half of ``hfov_deg`` (:attr:`PinholeCamera.horizontal_half_fov`)."""
+        return math.radians(self.hfov_deg) / 2.0
 
     @property
     def angles(self) -> np.ndarray:
