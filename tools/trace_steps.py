@@ -13,6 +13,7 @@ saved as ``OUT.STEP.npz`` (``GaussianTSDF.load``)."""
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -22,6 +23,7 @@ import pyarrow.parquet as pq
 
 from volexplore.config import config_from_dict, load_config
 from volexplore.coverage import ObservableSet
+from volexplore.errors import VolexploreError
 from volexplore.explorer import Explorer
 from volexplore.runner import scene_config
 from volexplore.scene import Scene
@@ -94,8 +96,16 @@ def main() -> None:
     ap.add_argument("--save-map-at", default="", help="steps at which to save the map, comma-separated")
     ap.add_argument("--window", type=int, default=100, help="steps per line of the summary")
     args = ap.parse_args()
-    save_at = {int(s) for s in args.save_map_at.split(",") if s}
-    rows = trace(args.scene, args.steps, args.seed, args.out, args.config, save_at)
+    if args.steps < 1 or args.window < 1:
+        ap.error(f"--steps and --window must be at least 1, got {args.steps} and {args.window}")
+    try:
+        save_at = {int(s) for s in args.save_map_at.split(",") if s}
+    except ValueError:
+        ap.error(f"--save-map-at must be comma-separated step numbers, got {args.save_map_at!r}")
+    try:
+        rows = trace(args.scene, args.steps, args.seed, args.out, args.config, save_at)
+    except VolexploreError as error:  # bad input: one line naming it
+        sys.exit(f"trace_steps.py: error: {error}")
     before = {"coverage": 0.0, "path_length_m": 0.0}
     for first in range(0, len(rows), args.window):
         part = rows[first:first + args.window]
