@@ -113,7 +113,8 @@ MODE_DEFAULTS = {
     # seeds 0-2 end by themselves in 298, 308, 349 steps at 98.96, 98.88, 99.19 % against 447,
     # 345, 458 at 99.14, 99.15, 98.91 %; ten rooms 99.37 % in 184.5 steps against 99.44 % in
     # 179.2; the building 55.4 / 42.1 % coverage at step 1750 (seeds 0 / 1) against 55.5 /
-    # 43.3 % (README, "Global exploration").  2D keeps the full turn (not measured there).
+    # 43.3 % (README, "Global exploration").  2D keeps the full turn: Intel seeds 0-3 96.54
+    # against 96.75 % on average with it on, hallway and circles the same.
     "frontier.turn_to_cluster": {"2d": False, "3d": True},
 }
 
