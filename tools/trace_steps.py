@@ -21,26 +21,20 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from volexplore.config import config_from_dict, load_config
-from volexplore.coverage import ObservableSet
+from volexplore.config import config_from_dict
 from volexplore.errors import VolexploreError
 from volexplore.explorer import Explorer
-from volexplore.runner import scene_config
+from volexplore.runner import observable_set, scene_config
 from volexplore.scene import Scene
 from volexplore.world import World, exploration_bounds
 
 
 def trace(scene_name: str, steps: int, seed: int, out: Path, config_path: Path | None, save_at: set[int]) -> list[dict]:
-    config = scene_config(scene_name, None)
-    if config_path is not None:
-        config = load_config(config_path, base=config)
-    config = config_from_dict({"seed": seed, "explore": {"max_steps": steps}}, base=config)
+    config = config_from_dict({"seed": seed, "explore": {"max_steps": steps}}, base=scene_config(scene_name, config_path))
     scene = Scene.load(scene_name)
     world = World(scene, config.seed)
     explorer = Explorer(world, config, bounds=exploration_bounds(config, world)[0])
-    explorer.coverage = ObservableSet.compute(  # evaluation only
-        scene, start_xyz=explorer.T_world_body[:3, 3], robot_radius=config.robot.radius,
-        max_range=config.sensor.max_range, voxel_size=config.map.voxel_size, bounds=explorer.bounds, seed=config.seed)
+    explorer.coverage = observable_set(scene, explorer)  # evaluation only
     agent, layer = explorer.agent, explorer.agent.global_goals
     decided = {}
     next_motion = agent.next_motion

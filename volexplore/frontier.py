@@ -44,7 +44,7 @@ from .config import Config, FrontierPlannerConfig, mode_default
 from .kernels.voxels import FACE_STEPS
 from .planner import Plan, PrimitiveTree, branch
 from .predictor import MeasurementPredictor
-from .robot import T_BODY_CAMERA, MotionPrimitive, full_turn
+from .robot import T_BODY_CAMERA, MotionPrimitive, full_turn, in_place_turn
 from .se3 import pose_from_xyz_yaw
 
 #: cos(2 degrees): two headings this close are one (:meth:`FrontierPlanner._cycles`).
@@ -1165,11 +1165,11 @@ class FrontierPlanner:
         origin, half = here.root[:3, 3], self.predictor.sensor.horizontal_half_fov
         best = None
         for sign in (1.0, -1.0):
-            turn = next((p for p in self.primitives if p.length == 0.0 and sign * p.omega[2] > 0.0), None)
+            turn = in_place_turn(self.primitives, sign)
             if turn is None:
                 continue
             step = abs(turn.omega[2]) * turn.duration
-            ahead = self._ahead(origin, (yaw, sign, 0.0), voxels).max()
+            ahead = self._ahead(origin, yaw, sign, voxels).max()
             k = max(1, math.ceil((ahead - half) / step - 1e-9))
             if best is None or k < best[0]:
                 best = (k, sign, turn, step)
@@ -1180,19 +1180,18 @@ class FrontierPlanner:
             self._turn_span = (yaw, sign, k * step)
         return [turn] * k
 
-    def _ahead(self, origin: np.ndarray, span: tuple, points: np.ndarray) -> np.ndarray:
+    def _ahead(self, origin: np.ndarray, yaw: float, sign: float, points: np.ndarray) -> np.ndarray:
         """How far (rad, in [-h, 2 pi - h), h the sensor's horizontal half field of view) a turn
-        from heading ``span[0]`` in the direction ``span[1]`` (+1 left) must go until each of
+        from heading ``yaw`` in the direction ``sign`` (+1 left) must go until each of
         ``points`` (K, 3) lies on its heading, from ``origin`` (the world's horizontal plane)."""
         half = self.predictor.sensor.horizontal_half_fov
-        yaw, sign = span[0], span[1]
         bearing = sign * (np.arctan2(points[:, 1] - origin[1], points[:, 0] - origin[0]) - yaw)
         return np.mod(bearing + half, 2.0 * math.pi) - half
 
     def _in_span(self, origin: np.ndarray, span: tuple, points: np.ndarray) -> np.ndarray:
         """Which of ``points`` (K, 3) a part turn ``span`` (:attr:`_turn_span`) at ``origin``
         had within the sensor's horizontal field of view at one of its headings."""
-        return self._ahead(origin, span, points) <= span[2] + self.predictor.sensor.horizontal_half_fov
+        return self._ahead(origin, span[0], span[1], points) <= span[2] + self.predictor.sensor.horizontal_half_fov
 
     def _next_turn(self, root: np.ndarray) -> MotionPrimitive:
         """The look-around's next turn from ``root``; with its last, the visit counts as a try

@@ -30,6 +30,7 @@ __all__ = [
     "T_BODY_CAMERA",
     "sensor_pose",
     "full_turn",
+    "in_place_turn",
 ]
 
 
@@ -198,13 +199,19 @@ def sensor_pose(T_world_body: ArrayLike, T_body_sensor: ArrayLike = T_BODY_CAMER
     return T_wb @ T_bs
 
 
+def in_place_turn(primitives: Sequence[MotionPrimitive], direction: float = 1.0) -> MotionPrimitive | None:
+    """The first primitive that yaws without moving, left (``direction`` > 0) or right
+    (< 0); None where there is none."""
+    return next((p for p in primitives if p.length == 0.0 and direction * p.omega[2] > 0.0), None)
+
+
 def full_turn(primitives: Sequence[MotionPrimitive]) -> list[MotionPrimitive]:
     """A full turn in place: the first primitive that yaws left without moving, repeated
     until it has turned 360 degrees (empty where there is none)."""
-    turn = [p for p in primitives if p.length == 0.0 and p.omega[2] > 0.0]
-    if not turn:
+    turn = in_place_turn(primitives)
+    if turn is None:
         return []
-    return [turn[0]] * int(math.ceil(2.0 * math.pi / (turn[0].omega[2] * turn[0].duration)))
+    return [turn] * int(math.ceil(2.0 * math.pi / (turn.omega[2] * turn.duration)))
 
 
 def turn_about_vertical(T_world_body: ArrayLike, yaw: MotionPrimitive) -> MotionPrimitive:

@@ -128,6 +128,16 @@ class Progress:
             print(file=sys.stderr)
 
 
+def observable_set(scene: Scene, explorer: Explorer) -> ObservableSet:
+    """Evaluation only: the observable surface of ``scene`` for ``explorer``'s start, robot
+    radius, sensor range, voxel size, bounds and seed (what coverage and completeness count)."""
+    config = explorer.config
+    return ObservableSet.compute(
+        scene, start_xyz=explorer.T_world_body[:3, 3], robot_radius=config.robot.radius,
+        max_range=config.sensor.max_range, voxel_size=config.map.voxel_size, bounds=explorer.bounds,
+        seed=config.seed)
+
+
 def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: list[float] | None = None,
                     record: Path | None = None, summary: Path | None = None, save_map: Path | None = None,
                     save_mesh: Path | None = None, progress: bool = True) -> dict:
@@ -140,10 +150,7 @@ def run_exploration(scene: Scene, config: Config, *, scene_label: str, start: li
     bounds, bounds_from = exploration_bounds(config, world)
     explorer = Explorer(world, config, start=start, bounds=bounds)
     agent = explorer.agent
-    observable = ObservableSet.compute(
-        scene, start_xyz=explorer.T_world_body[:3, 3], robot_radius=config.robot.radius,
-        max_range=config.sensor.max_range, voxel_size=config.map.voxel_size, bounds=explorer.bounds,
-        seed=config.seed)
+    observable = observable_set(scene, explorer)
     explorer.coverage = observable
     run_info = {"scene": scene_label, "mode": "2d" if explorer.planar else "3d", "config": explorer.config.to_dict(),
                 "start": explorer.T_world_body.tolist(), "bounds": [b.tolist() for b in bounds],
